@@ -85,11 +85,19 @@ def lattice(scene, layers):
 def _region_mask(pts, fr):
     if fr.box is not None:
         (x0, y0), (x1, y1) = fr.box
-        top = np.full(len(pts), y1)
-        if fr.surface_amplitude:
-            top = y1 + fr.surface_amplitude * np.cos(fr.surface_mode * np.pi * (pts[:, 0] - x0) / (x1 - x0))
-        return (pts[:, 0] >= x0) & (pts[:, 0] <= x1) & (pts[:, 1] >= y0) & (pts[:, 1] <= top)
+        return (pts[:, 0] >= x0) & (pts[:, 0] <= x1) & (pts[:, 1] >= y0) & (pts[:, 1] <= y1)
     return points_in_polygon(pts, fr.polygon)
+
+
+def _stretch_columns(pts, fr):
+    """Map the flat box onto the perturbed one: each column is stretched so that its top
+    follows y1 + A cos(mode pi (x - x0)/(x1 - x0)).  A perturbation smaller than l0 is then
+    still represented (the lattice alone would round it away)."""
+    (x0, y0), (x1, y1) = fr.box
+    eta = fr.surface_amplitude * np.cos(fr.surface_mode * np.pi * (pts[:, 0] - x0) / (x1 - x0))
+    out = pts.copy()
+    out[:, 1] = y0 + (pts[:, 1] - y0) * (y1 - y0 + eta) / (y1 - y0)
+    return out
 
 
 def generate(scene):
@@ -120,11 +128,17 @@ def generate(scene):
         vel[m] = fr.velocity
         jit[m] = fr.jitter
     fluid = inside & (phase >= 0)
+    stretched = pts.copy()
+    for fr in scene.fluids:
+        if fr.box is not None and fr.surface_amplitude:
+            m = fluid & _region_mask(pts, fr)
+            stretched[m] = _stretch_columns(pts[m], fr)
     bnd = (~inside) & (dist < layers * l0 - 1e-9 * l0)
     keep = fluid | bnd
-    pts, foot, dist, phase, comp, vel, fluid, jit = (
-        a[keep] for a in (pts, foot, dist, phase, comp, vel, fluid, jit))
+    pts, foot, dist, phase, comp, vel, fluid, jit, stretched = (
+        a[keep] for a in (pts, foot, dist, phase, comp, vel, fluid, jit, stretched))
     n = len(pts)
+    pts = np.where(fluid[:, None], stretched, pts)
     if np.any(jit > 0):  # reproducible: depends on the lattice only, not on the rank count
         rng = np.random.default_rng(12345)
         pts = pts + (jit * l0)[:, None] * rng.uniform(-1.0, 1.0, pts.shape)

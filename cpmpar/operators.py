@@ -264,13 +264,28 @@ def _coefficients(x, qidx, indptr, indices, wcode, tol, key, att_R, att_nb, att_
 # ---------------------------------------------------------------------------------------
 # application kernels
 @njit(cache=True)
-def _grad(start, end, indices, coef, qidx, f, d, rho_pair, use_pair):
+def _grad(start, end, indices, coef, qidx, f, d, rho_pair, use_pair, use_min, x, g):
     m = qidx.shape[0]
     out = np.zeros((m, d))
     for q in range(m):
         i = qidx[q]
+        shift = 0.0
+        if use_min:
+            # MPS-style repulsion: differences taken from the row minimum of the reduced
+            # pressure q_j = f_j - rho_ij g.(x_j - x_i) (q_i = f_i), so hydrostatics adds none
+            qmin = f[i]
+            for t in range(start[q], end[q]):
+                j = indices[t]
+                gx = 0.0
+                for k in range(d):
+                    gx += g[k] * (x[j, k] - x[i, k])
+                r = rho_pair[t] if use_pair else 1.0
+                qj = f[j] - r * gx
+                if qj < qmin:
+                    qmin = qj
+            shift = f[i] - qmin
         for t in range(start[q], end[q]):
-            df = f[indices[t]] - f[i]
+            df = f[indices[t]] - f[i] + shift
             if use_pair:
                 df /= rho_pair[t]
             for k in range(d):
@@ -322,6 +337,24 @@ def _div(start, end, indices, coef, qidx, u, d):
             j = indices[t]
             for k in range(d):
                 out[q] += coef[t, k] * (u[j, k] - u[i, k])
+    return out
+
+
+@njit(cache=True)
+def _lap_positivity(start, end, coef, d):
+    m = start.shape[0]
+    out = np.zeros(m)
+    for q in range(m):
+        sp = 0.0
+        sa = 0.0
+        for t in range(start[q], end[q]):
+            c = 0.0
+            for k in range(d):
+                c += coef[t, d + k]
+            sa += abs(c)
+            if c > 0.0:
+                sp += c
+        out[q] = sp / sa if sa > 0.0 else 0.0
     return out
 
 
@@ -426,21 +459,39 @@ class Stencils:
         offs = np.arange(len(rows)) - np.repeat(np.cumsum(lens) - lens, lens)
         return rows, self.start[rows] + offs
 
+    def laplacian_positivity(self):
+        """Per row, sum of the positive Laplacian coefficients over the sum of their absolute
+        values: 1 for a row with the maximum principle (all neighbours pull towards their
+        mean), about 0.6 next to a free surface, lower for one-sided stencils."""
+        return _lap_positivity(self.start, self.end, self.coef, self.dim)
+
     def has_kind_neighbour(self, kind, value, invert=False):
         """Rows with a neighbour whose ``kind`` equals (or, with invert, differs from)
         ``value``."""
         return _has_kind(self.start, self.end, self.indices, np.ascontiguousarray(kind),
                          int(value), bool(invert))
 
-    def grad(self, f, rho_pair=None):
+    def grad(self, f, rho_pair=None, minimum=False, x=None, gravity=None):
         """Gradient of scalar ``f`` (per particle) at the query particles, (M, dim).
 
         With ``rho_pair`` (per pair) this is the pair-density form (seed Eq. 4): grad p / rho.
+        With ``minimum`` (needs ``x`` and ``gravity``) the differences are taken from the
+        row's minimum of the reduced pressure p_j - rho_ij g.(x_j - x_i) instead of p_i
+        (Koshizuka's MPS form, made hydrostatic-neutral): exact for hydrostatic pressure and
+        on symmetric stencils, and otherwise a repulsion from the crowded side proportional
+        to the local variation of the dynamic pressure, which keeps particles from
+        clustering in violent flows.
         """
         use = rho_pair is not None
+        if minimum:
+            xx = np.ascontiguousarray(x, np.float64)
+            gg = np.ascontiguousarray(gravity, np.float64)
+        else:
+            xx = np.zeros((1, self.dim))
+            gg = np.zeros(self.dim)
         return _grad(self.start, self.end, self.indices, self.coef, self.qidx,
                      np.ascontiguousarray(f, np.float64), self.dim,
-                     rho_pair if use else self._dummy, use)
+                     rho_pair if use else self._dummy, use, bool(minimum), xx, gg)
 
     def laplacian(self, f, rho_pair=None):
         """Laplacian of scalar ``f``; with ``rho_pair`` the form div(grad p / rho) (seed Eq. 5)."""

@@ -69,6 +69,7 @@ SCHEMA = {
         "cfl": F(OPTNUM, None, _frac, doc="CFL number for an automatic step"),
         "dt_max": F(OPTNUM, None, _pos, doc="largest automatic step, s (default 0.25 l0/sqrt(g l0))"),
         "dt_min": F(NUM, 1e-8, _pos, doc="an automatic step below this stops the run, s"),
+        "accel_limit": F(BOOL, False, doc="also limit the automatic step by 2 cfl sqrt(l0/|a|max)"),
     },
     "physics": {
         "gravity": F(VEC, [0.0, -9.81], doc="gravitational acceleration, m/s^2"),
@@ -94,14 +95,23 @@ SCHEMA = {
         "cond_tol": F(NUM, 1e-3, _frac, doc="smallest scaled Cholesky pivot of a usable stencil"),
         "pair_density": F(STR, "segment", _choice("segment", "arithmetic"),
                           doc="two-phase pair density: segment-averaged or the seed's mean"),
-        "source": F(STR, "divergence", _choice("density", "divergence", "mixed"),
+        "source": F(STR, "mixed", _choice("density", "divergence", "mixed"),
                     doc="PPE source: number density (seed Eq. 3), velocity divergence, or "
                         "divergence plus source_mix times the density term"),
-        "source_mix": F(NUM, 0.01, _frac, doc="weight of the density term in the mixed source"),
+        "source_mix": F(NUM, 0.05, _frac, doc="weight of the (compression-only) density term "
+                                                 "in the mixed source"),
         "density_radius": F(NUM, 2.1, lambda v: None if 1.2 <= v <= 5 else "must be in [1.2, 5]",
                             doc="number-density radius / l0"),
         "surface_asym": F(NUM, 0.13, _frac, doc="free surface: neighbour asymmetry above this ..."),
         "surface_beta": F(NUM, 0.8, _frac, doc="... or number density below beta n0"),
+        "surface_positivity": F(NUM, 0.0, lambda v: None if 0 <= v < 1 else "must be in [0, 1)",
+                                doc="rows whose Laplacian positivity is below this are surface"),
+        "tension_floor": F(OPTNUM, None, doc="gauge pressures below this are raised to it in the "
+                                             "velocity correction, Pa (off by default)"),
+        "gradient_min": F(BOOL, True, doc="pressure gradient from the local minimum of the "
+                                         "reduced pressure (MPS-style repulsion)"),
+        "surface_scan": F(BOOL, False, doc="confirm surface candidates by the umbrella scan"),
+        "surface_enlarged": F(BOOL, True, doc="rows that needed the enlarged radius are surface"),
         "surface_offset": F(BOOL, True, doc="free-surface rows carry the half-spacing hydrostatic "
                                             "pressure (the surface lies l0/2 above the particle)"),
         "surface_gradient": F(STR, "linear", _choice("linear", "quadratic"),
@@ -109,7 +119,8 @@ SCHEMA = {
         "linearisation": F(STR, "initial", _choice("initial", "current"),
                            doc="compressible PPE linearised about the initial (seed) or current state"),
         "shifting": F(BOOL, True, doc="particle shifting for regularity"),
-        "shift_coef": F(NUM, 2.0, _nonneg, doc="shifting strength A in D = A l0 |u| dt"),
+        "shift_coef": F(NUM, 2.0, _nonneg, doc="shifting strength A in D = A l0 |u| dt + B l0^2"),
+        "shift_floor": F(NUM, 0.0, _nonneg, doc="velocity-independent shifting B (per step)"),
         "collision": F(BOOL, True, doc="push apart pairs closer than collision_distance"),
         "collision_distance": F(NUM, 0.5, lambda v: None if 0 < v < 1 else "must be in (0, 1)",
                                 doc="minimum particle distance, fraction of l0"),
@@ -160,7 +171,7 @@ SCHEMA = {
         "velocity": F(VEC, [0.0, 0.0], doc="initial velocity, m/s"),
         "behaviour": F(STR, "", _choice("", "incompressible", "compressible"),
                        doc="override the phase's behaviour for this region"),
-        "surface_amplitude": F(NUM, 0.0, doc="box top raised by A cos(mode pi (x - x0) / width), m"),
+        "surface_amplitude": F(NUM, 0.0, doc="box top raised by A cos(mode pi (x - x0) / width), m; the columns are stretched to it"),
         "surface_mode": F(INT, 1, _pos, doc="mode of the initial surface perturbation"),
         "jitter": F(NUM, 0.0, lambda v: None if 0 <= v <= 0.3 else "must be in [0, 0.3]",
                     doc="random initial displacement, fraction of l0 (reproducible)"),
@@ -199,6 +210,7 @@ class TimeCfg:
     cfl: Optional[float]
     dt_max: Optional[float]
     dt_min: float
+    accel_limit: bool = False
 
 
 @dataclass(frozen=True)
@@ -230,11 +242,17 @@ class NumericsCfg:
     density_radius: float
     surface_asym: float
     surface_beta: float
+    surface_positivity: float
+    tension_floor: Optional[float]
+    gradient_min: bool
+    surface_scan: bool
+    surface_enlarged: bool
     surface_offset: bool
     surface_gradient: str
     linearisation: str
     shifting: bool
     shift_coef: float
+    shift_floor: float
     collision: bool
     collision_distance: float
     wall_clearance: float

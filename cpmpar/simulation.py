@@ -123,7 +123,8 @@ class Simulation:
         self._signal = signum
 
     def choose_dt(self):
-        """Fixed dt, or cfl l0 / max|u| capped by dt_max (collective)."""
+        """Fixed dt, or cfl l0 / max|u| (and, with time.accel_limit, 2 cfl sqrt(l0 / max|a|)),
+        capped by dt_max (collective)."""
         tc = self.scene.time
         if tc.dt is not None:
             dt = tc.dt
@@ -131,6 +132,9 @@ class Simulation:
             umax = self.stepper.max_speed()
             dt_max = tc.dt_max or self.default_dt_max()
             dt = min(dt_max, tc.cfl * self.scene.l0 / umax) if umax > 0 else dt_max
+            if tc.accel_limit:
+                # acceleration limit (impacts): dt <= 2 cfl sqrt(l0 / a_max) of the last step
+                dt = min(dt, 2.0 * tc.cfl * math.sqrt(self.scene.l0 / self.stepper.a_max))
             if dt < tc.dt_min:
                 raise InstabilityError(f"automatic time step {dt:.3g} s fell below time.dt_min = "
                                        f"{tc.dt_min:g} s (max |u| = {umax:.3g} m/s)")

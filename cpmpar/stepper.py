@@ -34,7 +34,7 @@ from .linear import PressureSolver
 from .neighbours import CellGrid
 from .operators import Stencils
 from .pairdensity import pair_density
-from .parallel.comm import allmax, allsum, any_true, exscan
+from .parallel.comm import allmax, allmin, allsum, any_true, exscan
 from .parallel.decomposition import Decomposition
 from .parallel.exchange import Exchange
 from .particles import FLUID, ParticleSet
@@ -105,6 +105,7 @@ class Stepper:
         self._distribute(arrays, t0, decomposition_state)
         self.last = {}
         self.probe_values = None
+        self.a_max = float(np.linalg.norm(self.g))   # largest acceleration of the last step
 
     # ------------------------------------------------------------------------------------
     def _distribute(self, arrays, t0, decomposition_state):
@@ -266,13 +267,10 @@ class Stepper:
         comp_F = ps["comp"][F] == 1
         nl, asym, cvec = dens.number_density(st, x, self.r_n, "linear")
         surface = free_surface.detect(nl, asym, self.n0_a, num.surface_beta, num.surface_asym)
-        # a particle whose quadratic fit is not well posed within r_e sits in a sparse or
-        # one-sided neighbourhood (a splash, a thin film): treat it as free surface
-        splash = st.level >= 1
-        # compressible air is a free surface only where it is clearly exposed (vented)
-        exposed = (nl < num.surface_beta * self.n0_a) & (asym > num.surface_asym)
-        dirichlet = np.where(comp_F, exposed | splash, surface | splash)
-        sf = np.flatnonzero(dirichlet)
+        # candidates: a loose version of the criterion; their normal (wall-projected) and
+        # the umbrella scan decide
+        cand = surface | (asym > num.surface_asym / 3) | (nl < self.n0_a * (1 + num.surface_beta) / 2)
+        sf = np.flatnonzero(cand)
         if len(sf):
             xt = self.motion.to_tank(x[F[sf]], tn1, mst)
             foot, dist = geometry.nearest_boundary_point(xt, sc.walls[0].polygon)
@@ -280,6 +278,19 @@ class Stepper:
             cvec[sf] = free_surface.project_off_walls(cvec[sf], dist, self.motion.rotate(nw, tn1, mst),
                                                       self.r_e)
         normal_out = free_surface.outward_normal(cvec)
+        if num.surface_scan:
+            surface = free_surface.scan(st, x, normal_out, cand, self.l0)
+        # a particle whose quadratic fit is not well posed within r_e sits in a sparse or
+        # one-sided neighbourhood (a splash, a thin film): treat it as free surface
+        splash = (st.level >= 2) | (st.enlarged if num.surface_enlarged else False)
+        # a Laplacian row far from the maximum principle (one-sided, next to the surface)
+        # can produce pressure spikes; below numerics.surface_positivity treat it as surface
+        if num.surface_positivity > 0:
+            splash |= st.laplacian_positivity() < num.surface_positivity
+        # compressible air is a free surface only where it is clearly exposed (vented)
+        exposed = (nl < num.surface_beta * self.n0_a) & (asym > num.surface_asym)
+        dirichlet = np.where(comp_F, exposed | splash, surface | splash)
+
         rho_F = ps["rho"][F]
         fl_b = np.zeros(len(F))
         fl_K = np.zeros(len(F))
@@ -326,6 +337,20 @@ class Stepper:
         # 7. assemble --------------------------------------------------------------------
         rp, _ = pair_density(st, ps["rho"], num.pair_density, x=x, phase=ps["phase"],
                              pair_dist=1.5 * self.l0)
+        # an enclosed incompressible fluid (no free surface, no dry wall, no compressible
+        # air) fixes the pressure only up to a constant: pin the fluid particle of lowest
+        # global id to its previous pressure (deterministic on any rank count)
+        surface_rows = dirichlet
+        n_fixed = allsum(comm, int(np.count_nonzero(dirichlet)) + int(np.count_nonzero(mir.dry))
+                         + int(np.count_nonzero(comp_F)))
+        if n_fixed == 0:
+            gmin = allmin(comm, int(ps["gid"][F].min()) if len(F) else np.iinfo(np.int64).max)
+            here = np.flatnonzero(ps["gid"][F] == gmin)
+            if len(here):
+                dirichlet = dirichlet.copy()
+                dirichlet[here] = True
+                p_surf = p_surf.copy()
+                p_surf[here] = ps["p"][F[here]]
         fl_type = np.where(dirichlet, ppe.DIRICHLET, ppe.INTERIOR).astype(np.int8)
         fl_scale = -rho_F * self.l0 ** 2   # positive diagonal: an M-matrix-like operator for AMG
         fluid_rows = np.full(n, -1, np.int64)
@@ -342,7 +367,7 @@ class Stepper:
         T.lap("ppe_assembly")
 
         # 8. solve -----------------------------------------------------------------------
-        p_new = self.solver.solve(n, indptr, cols, vals, rhs, ps["p"][:n])
+        p_new = self.solver.solve(n, indptr, cols, vals, rhs, ps["p"][:n], row_ids=ps["gid"][:n])
         info = self.solver.last
         self.timers.s["amg_setup"] += info["setup_s"]
         self.timers.s["ksp_solve"] += info["solve_s"]
@@ -353,20 +378,25 @@ class Stepper:
         T.lap("halo")
 
         # 9. correct ---------------------------------------------------------------------
-        grad = st.grad(ps["p"], rp)
+        p_grad = ps["p"]
+        if num.tension_floor is not None:
+            # tension clipping (MPS practice) in the momentum correction only
+            p_grad = np.maximum(ps["p"], num.tension_floor)
+        grad = st.grad(p_grad, rp, minimum=num.gradient_min, x=x, gravity=self.g)
         if num.surface_gradient == "linear":
-            sfr = np.flatnonzero(dirichlet & (st.level < 2))
+            sfr = np.flatnonzero(surface_rows & (st.level < 2))
             if len(sfr):
                 st1 = Stencils(x, F[sfr], grid, self.r_e, self.r_max, num.weight, num.cond_tol,
                                key=gid, order=1, active=active)
                 rp1, _ = pair_density(st1, ps["rho"], "arithmetic")
-                grad[sfr] = st1.grad(ps["p"], rp1)
+                grad[sfr] = st1.grad(p_grad, rp1)
         u_new = u_star - dt * grad
+        acc = float(np.sqrt((grad * grad).sum(axis=1)).max()) if len(F) else 0.0
         x_new = x_n + dt * u_new
         if num.shifting and len(F):
             speed = np.sqrt((u_new * u_new).sum(axis=1))
             dx = shifting.displacement(st, x, self.r_n, self.n0_w, self.l0, num.shift_coef,
-                                       speed, dt, surface, normal_out)
+                                       speed, dt, surface, normal_out, floor=num.shift_floor)
             x_new = x_new + dx
         if num.collision and len(F):
             dx, npairs = collision.separation(st, x, fluid_all, num.collision_distance * self.l0)
@@ -411,8 +441,9 @@ class Stepper:
         ps.drop_halo()
         nsurf = allsum(comm, int(np.count_nonzero(dirichlet)))
         nfall = allsum(comm, int(np.count_nonzero(st.level > 0)))
+        self.a_max = allmax(comm, acc) + float(np.linalg.norm(self.g))
         self.last = {"its": info["its"], "reused_pc": info["reused"], "n_surface": nsurf,
-                     "n_fallback": nfall, "margin": margin}
+                     "n_fallback": nfall, "margin": margin, "a_max": self.a_max}
         self.stats["steps"] += 1
         self.stats["its_sum"] += info["its"]
         self.stats["its_max"] = max(self.stats["its_max"], info["its"])

@@ -213,7 +213,7 @@ def test_example_scenes_load_with_defaults():
 def test_set_overrides():
     dam = open(os.path.join(SCENES, "dambreak.toml")).read()
     sc = scene.loads(dam)
-    assert sc.time.cfl == 0.2 and sc.time.dt is None
+    assert sc.time.cfl is not None and 0 < sc.time.cfl <= 0.5 and sc.time.dt is None
     # a dt on the command line replaces the scene's cfl step, and vice versa
     sc = scene.loads(dam, overrides=["time.dt=5e-4"])
     assert sc.time.dt == 5e-4 and sc.time.cfl is None

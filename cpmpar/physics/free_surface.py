@@ -24,6 +24,60 @@ particles; without the offset the whole column is short by l0/2 of pressure head
 No MPI, no files.
 """
 import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _umbrella(start, end, indices, qidx, x, normal, cand, h):
+    """Marrone et al. (2010) scan: a candidate is on the free surface when no neighbour
+    lies in the 'umbrella' along its outward normal n: the cone of half-angle 45 deg within
+    sqrt(2) h, or the disc of radius h centred at x_i + h n beyond it."""
+    m = qidx.shape[0]
+    d = x.shape[1]
+    out = np.zeros(m, np.bool_)
+    c45 = np.cos(np.pi / 4)
+    r2h = np.sqrt(2.0) * h
+    for q in range(m):
+        if not cand[q]:
+            continue
+        nn = 0.0
+        for k in range(d):
+            nn += normal[q, k] * normal[q, k]
+        if nn == 0.0:
+            out[q] = True
+            continue
+        i = qidx[q]
+        found = False
+        for t in range(start[q], end[q]):
+            j = indices[t]
+            rr = 0.0
+            dot = 0.0
+            tt = 0.0
+            for k in range(d):
+                dk = x[j, k] - x[i, k]
+                rr += dk * dk
+                dot += dk * normal[q, k]
+                e = dk - h * normal[q, k]
+                tt += e * e
+            r = np.sqrt(rr)
+            if r < r2h:
+                if dot > c45 * r:
+                    found = True
+                    break
+            elif tt < h * h:
+                found = True
+                break
+        out[q] = not found
+    return out
+
+
+def scan(stencils, x, normal, candidates, h):
+    """Umbrella scan of the candidate rows (see _umbrella); ``normal`` is the unit outward
+    normal per row, ``h`` the scan length (l0)."""
+    st = stencils
+    return _umbrella(st.start, st.end, st.indices, st.qidx, np.ascontiguousarray(x, float),
+                     np.ascontiguousarray(normal, float), np.ascontiguousarray(candidates, np.bool_),
+                     float(h))
 
 
 def detect(n, asym, n0, beta, alpha):

@@ -3,7 +3,7 @@
 Particles drift from crowded to sparse regions along the number-density gradient,
 
     dx_i = -D_i grad(n)_i / n0,   grad(n)_i = sum_j w'(r_ij) (x_i - x_j)/r_ij,
-    D_i = A l0 |u_i| dt                                   (Skillen et al. 2013),
+    D_i = A l0 |u_i| dt + B l0^2               (Skillen et al. 2013, plus a floor B),
 
 where w is the number-density weight (MPS, steep at short range, so close pairs push
 hardest) and A = numerics.shift_coef (default 2).  The shift scales with the distance a
@@ -40,12 +40,15 @@ def _grad_n(start, end, indices, qidx, x, R):
     return g
 
 
-def displacement(stencils, x, radius, n0, l0, coef, speed, dt, surface, normal, cap=0.1):
+def displacement(stencils, x, radius, n0, l0, coef, speed, dt, surface, normal, cap=0.1,
+                 floor=0.0):
     """Shift of each stencil row's particle, m (see the module docstring); ``speed`` is
-    |u| of each row's particle (m/s), ``coef`` the dimensionless A."""
+    |u| of each row's particle (m/s), ``coef`` the dimensionless A, ``floor`` B in the
+    velocity-independent part B l0^2 of D."""
     g = _grad_n(stencils.start, stencils.end, stencils.indices, stencils.qidx,
                 np.ascontiguousarray(x, float), float(radius))
-    dx = -(coef * l0 * dt * np.asarray(speed))[:, None] * g / n0
+    D = coef * l0 * dt * np.asarray(speed) + floor * l0 * l0
+    dx = -D[:, None] * g / n0
     if np.any(surface):
         nn = normal[surface]
         dxs = dx[surface]
