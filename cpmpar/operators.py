@@ -270,7 +270,7 @@ def _grad(start, end, indices, coef, qidx, f, d, rho_pair, use_pair, use_min, x,
     for q in range(m):
         i = qidx[q]
         shift = 0.0
-        if use_min:
+        if use_min[q]:
             # MPS-style repulsion: differences taken from the row minimum of the reduced
             # pressure q_j = f_j - rho_ij g.(x_j - x_i) (q_i = f_i), so hydrostatics adds none
             qmin = f[i]
@@ -480,10 +480,11 @@ class Stencils:
         (Koshizuka's MPS form, made hydrostatic-neutral): exact for hydrostatic pressure and
         on symmetric stencils, and otherwise a repulsion from the crowded side proportional
         to the local variation of the dynamic pressure, which keeps particles from
-        clustering in violent flows.
+        clustering in violent flows.  ``minimum`` is a bool for every row or a per-row mask.
         """
         use = rho_pair is not None
-        if minimum:
+        rows_min = np.ascontiguousarray(np.broadcast_to(np.asarray(minimum, np.bool_), (len(self.qidx),)))
+        if np.any(rows_min):
             xx = np.ascontiguousarray(x, np.float64)
             gg = np.ascontiguousarray(gravity, np.float64)
         else:
@@ -491,7 +492,7 @@ class Stencils:
             gg = np.zeros(self.dim)
         return _grad(self.start, self.end, self.indices, self.coef, self.qidx,
                      np.ascontiguousarray(f, np.float64), self.dim,
-                     rho_pair if use else self._dummy, use, bool(minimum), xx, gg)
+                     rho_pair if use else self._dummy, use, rows_min, xx, gg)
 
     def laplacian(self, f, rho_pair=None):
         """Laplacian of scalar ``f``; with ``rho_pair`` the form div(grad p / rho) (seed Eq. 5)."""

@@ -159,6 +159,7 @@ SCHEMA = {
         "checkpoint_every": F(NUM, 0.0, _nonneg, doc="checkpoint interval in sim time, s (0: off)"),
         "checkpoint_wall": F(NUM, 0.0, _nonneg, doc="checkpoint interval in wall time, s (0: off)"),
         "progress_every": F(NUM, 5.0, _nonneg, doc="progress line interval, wall s"),
+        "spectrum_after": F(NUM, 0.0, _nonneg, doc="summary.json records each pressure probe's dominant frequency over t >= this, s"),
     },
     "wall": {  # [[wall]] array
         "polygon": F(POINTS, REQUIRED, doc="inner boundary of the tank, closed polygon, m"),
@@ -298,6 +299,7 @@ class OutputCfg:
     checkpoint_every: float
     checkpoint_wall: float
     progress_every: float
+    spectrum_after: float
 
 
 @dataclass(frozen=True)

@@ -344,6 +344,12 @@ class Stepper:
         n_fixed = allsum(comm, int(np.count_nonzero(dirichlet)) + int(np.count_nonzero(mir.dry))
                          + int(np.count_nonzero(comp_F)))
         if n_fixed == 0:
+            # compatibility: the sources of an enclosed incompressible fluid must sum to
+            # zero (the volume is fixed); remove their mean so the pinned row does not
+            # become a point source
+            tot = allsum(comm, float(fl_b.sum()))
+            cnt = allsum(comm, len(F))
+            fl_b = fl_b - tot / max(cnt, 1)
             gmin = allmin(comm, int(ps["gid"][F].min()) if len(F) else np.iinfo(np.int64).max)
             here = np.flatnonzero(ps["gid"][F] == gmin)
             if len(here):
@@ -382,7 +388,14 @@ class Stepper:
         if num.tension_floor is not None:
             # tension clipping (MPS practice) in the momentum correction only
             p_grad = np.maximum(ps["p"], num.tension_floor)
-        grad = st.grad(p_grad, rp, minimum=num.gradient_min, x=x, gravity=self.g)
+        use_min = False
+        if num.gradient_min:
+            # the repulsion is a water stabiliser: only rows of the heaviest phase whose
+            # stencil holds that phase alone (across a density jump the shifted differences
+            # divided by unequal pair densities would be a spurious force)
+            heavy = int(np.argmax(self.ph_rho))
+            use_min = (phase_F == heavy) & ~st.has_kind_neighbour(ps["phase"], heavy, invert=True)
+        grad = st.grad(p_grad, rp, minimum=use_min, x=x, gravity=self.g)
         if num.surface_gradient == "linear":
             sfr = np.flatnonzero(surface_rows & (st.level < 2))
             if len(sfr):
