@@ -10,12 +10,15 @@ PETSc options (single dash, e.g. ``-ppe_ksp_monitor`` or
 ``-ppe_pc_hypre_boomeramg_strong_threshold 0.5``) go to PETSc's options database.  Errors
 that are the user's to fix print one line (no traceback) and exit with the code listed in
 :data:`cpmpar.simulation.EXIT_CODES`.
+
+``run`` installs the SIGTERM/SIGUSR1 handlers (:mod:`cpmpar.signals`) before anything else, so
+a signal during the start-up also ends in a checkpoint and exit code 75.
 """
 import argparse
 import re
 import sys
 
-from . import env
+from . import env, signals
 from .errors import CpmparError
 
 _PETSC_OPT = re.compile(r"^-[A-Za-z_]")
@@ -66,6 +69,10 @@ def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
     ours, petsc = split_petsc(argv)
     args = build_parser().parse_args(ours)
+    if args.cmd == "run":
+        # before MPI, the scene and the particle generation: a SIGTERM/SIGUSR1 during the
+        # start-up is recorded and answered with a checkpoint and exit 75 (cpmpar.signals)
+        signals.install()
     env.set_petsc_argv(petsc)
     from mpi4py import MPI
     comm = MPI.COMM_WORLD

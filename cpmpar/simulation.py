@@ -13,23 +13,34 @@
 A run that fails (solver, instability) or is stopped by a signal leaves its last checkpoint,
 readable fields.h5/probes.h5/probes.csv, log.txt and a summary.json saying what happened.
 Exit codes are in :data:`EXIT_CODES`.
+
+Signals (:mod:`cpmpar.signals`): SIGTERM and SIGUSR1 both mean "checkpoint and stop".  A
+signal is acted on after the step in progress, or before the first step when it arrived
+during start-up (the CLI installs the handlers before the particles are generated).  The run
+then writes ``checkpoint.h5`` and exits with code 75, and summary.json has
+``"status": "checkpointed"``.
+
+summary.json is cumulative over a restart chain: ``steps``, ``wall_s``, ``phase_s`` and the
+``ksp`` iteration statistics include the runs before the checkpoint.  ``steps_this_run`` and
+``wall_s_this_run`` cover this process only.  ``dominant_frequency_hz`` holds, for every pressure
+probe, the dominant frequency of its history over ``t >= output.spectrum_after``
+(:func:`dominant_frequencies`).
 """
 import math
 import os
-import signal
 import time
 from dataclasses import replace
 
 import numpy as np
 
 from . import __version__
+from . import signals
 from .errors import CheckpointError, CpmparError, InstabilityError
 from .io.checkpoint import read_checkpoint, scene_hash as _text_hash, write_checkpoint
 from .io.fields import FieldWriter
 from .io.logs import setup_logging
 from .io.probes import ProbeWriter
 from .io.summary import write_summary
-from .parallel.comm import any_true
 from .particles import FLUID
 from .scene import OutputCfg, SCHEMA
 from .stepper import Stepper
@@ -66,6 +77,18 @@ class Simulation:
     """
 
     def __init__(self, scene, comm, out_dir=None, restart=None, quiet=False, handle_signals=True):
+        # handlers first, so a signal during the start-up (particle generation, AMG set-up)
+        # is recorded and acted on before the first step
+        self.handle_signals = handle_signals
+        self._prev_handlers = signals.install() if handle_signals else {}
+        try:
+            self._init(scene, comm, out_dir, restart, quiet)
+        except BaseException:
+            signals.restore(self._prev_handlers)
+            self._prev_handlers = {}
+            raise
+
+    def _init(self, scene, comm, out_dir, restart, quiet):
         self.scene = scene
         self.comm = comm
         self.out = out_dir or scene.out_dir
@@ -78,6 +101,9 @@ class Simulation:
         self.dt = scene.time.dt or 0.0
         self.sched = {"fields": 0.0, "probes": 0.0, "checkpoint": scene.output.checkpoint_every or math.inf}
         self.restarted_from = None
+        self.wall_before = 0.0      # wall s of the runs before the checkpoint (restart chain)
+        self.io_s = 0.0
+        self.signal = None
         arrays, dstate, meta = None, None, None
         if restart:
             arrays, meta = read_checkpoint(comm, restart, expect_scene_hash=self.hash)
@@ -87,6 +113,9 @@ class Simulation:
             self.sched = {k: (math.inf if v is None else float(v)) for k, v in meta["schedule"].items()}
             dstate = {k: _from_json(v) for k, v in meta["decomposition"].items()}
             self.restarted_from = os.path.abspath(restart)
+            self.wall_before = float(meta.get("wall_s") or 0.0)
+            self.io_s = float(meta.get("io_s") or 0.0)
+        self.step0 = self.step_no
         self.stepper = Stepper(scene, comm, arrays=arrays, t0=self.t, decomposition_state=dstate)
         if meta is not None:
             for k, v in meta.get("stats", {}).items():
@@ -102,16 +131,9 @@ class Simulation:
         if self.probe_names:
             units = {p.name: ("Pa" if p.kind == "pressure" else "m") for p in scene.probes}
             self.probes = ProbeWriter(comm, self.out, self.probe_names, restart_time=rt, units=units)
-        self._signal = None
-        if handle_signals:
-            for s in (signal.SIGTERM, signal.SIGUSR1):
-                try:
-                    signal.signal(s, self._on_signal)
-                except ValueError:  # not the main thread
-                    pass
         self.counts = self.stepper.counts()
         self.last_fields_t = self.t if restart else None
-        self.io_s = 0.0
+        self.last_checkpoint_step = None
         self.status = "running"
         self.log.info(f"cpmpar {__version__}: scene {scene.scene.name!r}, {comm.size} rank(s), "
                       f"particles {self.counts}, l0 = {scene.l0:g} m"
@@ -119,8 +141,28 @@ class Simulation:
                          if restart else ""))
 
     # ------------------------------------------------------------------------------------
-    def _on_signal(self, signum, frame):
-        self._signal = signum
+    def _stop_requested(self):
+        """Collective: True when any rank has recorded SIGTERM/SIGUSR1 (handled runs only)."""
+        mine = (signals.pending() if self.handle_signals else None) or 0
+        if self.comm.size > 1:
+            from mpi4py import MPI
+            mine = self.comm.allreduce(mine, op=MPI.MAX)
+        if mine:
+            self.signal = signals.name(mine)
+        return bool(mine)
+
+    def _checkpoint_and_stop(self):
+        self.write_checkpoint()
+        signals.clear()
+        self.status = "checkpointed"
+        self.log.warning(f"{self.signal} received: checkpoint written at t = {self.t:.6g} s, "
+                         f"step {self.step_no}; exit {EXIT_CHECKPOINTED} "
+                         f"(restart with --restart {os.path.join(self.out, CHECKPOINT)})")
+        return EXIT_CHECKPOINTED
+
+    def wall_s(self):
+        """Wall seconds of the whole run: the runs before the checkpoint plus this one."""
+        return self.wall_before + (time.perf_counter() - self.t_wall0)
 
     def choose_dt(self):
         """Fixed dt, or cfl l0 / max|u| (and, with time.accel_limit, 2 cfl sqrt(l0 / max|a|)),
@@ -172,13 +214,22 @@ class Simulation:
             "schedule": {k: (None if math.isinf(v) else v) for k, v in self.sched.items()},
             "decomposition": {k: _to_json(v) for k, v in st.decomposition_state().items()},
             "stats": dict(st.stats), "timers": dict(st.timers.s), "ranks": self.comm.size,
+            "wall_s": self.wall_s(), "io_s": self.io_s + (time.perf_counter() - t0),
         }
         write_checkpoint(self.comm, os.path.join(self.out, CHECKPOINT), st.ps.owned(), meta)
         self.io_s += time.perf_counter() - t0
         self.last_checkpoint_wall = time.perf_counter()
+        self.last_checkpoint_step = self.step_no
 
     def run(self):
         """Run to the scene's end time.  Returns the exit code (0, or 75 after a signal)."""
+        try:
+            return self._run()
+        finally:
+            signals.restore(self._prev_handlers)
+            self._prev_handlers = {}
+
+    def _run(self):
         sc = self.scene
         oc = sc.output
         end = sc.time.end
@@ -192,6 +243,10 @@ class Simulation:
             if self.restarted_from is None:
                 self.write_fields()
                 self.sched["fields"] = oc.fields_every if oc.fields_every > 0 else math.inf
+            if self._stop_requested():          # a signal during the start-up
+                code = self._checkpoint_and_stop()
+                self._finish()
+                return code
             while self.t < end - 1e-12 * max(self.dt, 1e-30):
                 self.dt = self.choose_dt()
                 want_probes = self.probes is not None and (
@@ -215,16 +270,11 @@ class Simulation:
                 if oc.checkpoint_wall > 0:
                     ck = ck or self.comm.bcast(time.perf_counter() - self.last_checkpoint_wall
                                                >= oc.checkpoint_wall, root=0)
-                stop = any_true(self.comm, self._signal is not None)
-                if ck or stop:
-                    self.write_checkpoint()
-                if stop:
-                    self.status = "checkpointed"
-                    self.log.warning(f"signal received: checkpoint written at t = {self.t:.6g} s, "
-                                     f"step {self.step_no}; exit {EXIT_CHECKPOINTED} "
-                                     f"(restart with --restart {os.path.join(self.out, CHECKPOINT)})")
-                    code = EXIT_CHECKPOINTED
+                if self._stop_requested():
+                    code = self._checkpoint_and_stop()
                     break
+                if ck:
+                    self.write_checkpoint()
                 now = time.perf_counter()
                 if now - last_progress >= oc.progress_every or self.t >= end - 1e-12:
                     last_progress = now
@@ -237,7 +287,9 @@ class Simulation:
             else:
                 if self.last_fields_t != self.t:
                     self.write_fields()
-                self.write_checkpoint()
+                if self.last_checkpoint_step != self.step_no:
+                    # not twice at the same step: checkpoint.prev.h5 stays the older one
+                    self.write_checkpoint()
                 self.status = "completed"
         except CpmparError as exc:
             self.status = f"failed: {exc}"
@@ -257,6 +309,20 @@ class Simulation:
         write_summary(self.comm, self.out, self.summary())
         self.stepper.destroy()
 
+    def probe_frequencies(self):
+        """{pressure probe: dominant frequency, Hz} over t >= output.spectrum_after, from the
+        probe files (rank 0 only; {} elsewhere).  Never raises: a failure is logged."""
+        names = [p.name for p in self.scene.probes if p.kind == "pressure"]
+        if self.comm.rank != 0 or self.probes is None or not names:
+            return {}
+        try:
+            from .io.probes import read_probes
+            t, cols = read_probes(self.out)
+            return dominant_frequencies(t, cols, names, after=self.scene.output.spectrum_after)
+        except Exception as exc:   # the summary must still be written
+            self.log.warning(f"dominant probe frequencies not computed: {type(exc).__name__}: {exc}")
+            return {}
+
     def summary(self):
         st = self.stepper
         steps = int(st.stats.get("steps", 0))
@@ -265,14 +331,53 @@ class Simulation:
         return {
             "scene": self.scene.scene.name, "version": __version__, "ranks": self.comm.size,
             "particles": {k: int(v) for k, v in self.counts.items()}, "steps": self.step_no,
-            "steps_this_run": steps, "time": self.t, "end": self.scene.time.end,
-            "wall_s": time.perf_counter() - self.t_wall0, "phase_s": phase_s,
+            "steps_this_run": self.step_no - self.step0, "time": self.t,
+            "end": self.scene.time.end,
+            "wall_s": self.wall_s(), "wall_s_this_run": time.perf_counter() - self.t_wall0,
+            "phase_s": phase_s,
             "ksp": {"type": st.solver.ksp_type, "pc": st.solver.pc_type,
                     "its_mean": (st.stats["its_sum"] / steps) if steps else 0.0,
-                    "its_max": int(st.stats.get("its_max", 0))},
-            "status": self.status, "restarted_from": self.restarted_from,
+                    "its_max": int(st.stats.get("its_max", 0)),
+                    "its_total": int(st.stats.get("its_sum", 0)), "solves": steps},
+            "status": self.status, "signal": self.signal,
+            "restarted_from": self.restarted_from,
+            "dominant_frequency_hz": self.probe_frequencies(),
+            "spectrum_after": self.scene.output.spectrum_after,
             "exit_code_meaning": EXIT_CODES,
         }
+
+
+MIN_SPECTRUM_SAMPLES = 16
+
+
+def dominant_frequencies(t, cols, names, after=0.0, min_samples=MIN_SPECTRUM_SAMPLES, pad=4):
+    """Dominant frequency, Hz, of each probe history ``cols[name]`` over ``t >= after`` (s).
+
+    Uses :mod:`cpmpar.post.spectrum`: uneven samples are resampled onto a uniform grid,
+    then the mean is removed, a Hann window applied, and the largest peak above 0 Hz taken,
+    refined by a parabola.  Non-finite samples are dropped.  A probe with fewer than
+    ``min_samples`` samples is left out.  A constant history has no dominant frequency:
+    None.  Returns ``{name: float or None}``.
+    """
+    from .post.spectrum import dominant, power_spectrum, uniform
+    t = np.asarray(t, dtype=float)
+    out = {}
+    for name in names:
+        if name not in cols:
+            continue
+        y = np.asarray(cols[name], dtype=float)
+        keep = (t >= after) & np.isfinite(y) & np.isfinite(t)
+        if np.count_nonzero(keep) < min_samples:
+            continue
+        tk, yk = t[keep], y[keep]
+        if np.ptp(yk) == 0.0:
+            out[name] = None
+            continue
+        tu, yu, dt = uniform(tk, yk)
+        freq, power = power_spectrum(yu, dt, pad)
+        f0 = dominant(freq, power)
+        out[name] = f0 if math.isfinite(f0) else None
+    return out
 
 
 def _to_json(a):
