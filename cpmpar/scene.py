@@ -116,8 +116,12 @@ SCHEMA = {
                                             "pressure (the surface lies l0/2 above the particle)"),
         "surface_gradient": F(STR, "linear", _choice("linear", "quadratic"),
                               doc="fit used for grad p at free-surface particles"),
-        "linearisation": F(STR, "initial", _choice("initial", "current"),
-                           doc="compressible PPE linearised about the initial (seed) or current state"),
+        "interface_gradient": F(STR, "same_phase", _choice("same_phase", "pair"),
+                                doc="grad p / rho at particles next to another phase: from same-phase neighbours (stable), or the pair-density form of seed Eq. 4 over all neighbours"),
+        "air_density": F(STR, "divergence", _choice("divergence", "number_density"),
+                         doc="intermediate density rho* of compressible air: rho^n (1 - dt div u*), or from the number density of the predicted positions (seed Eq. 5)"),
+        "linearisation": F(STR, "current", _choice("initial", "current"),
+                           doc="compressible PPE (seed Eq. 5) linearised about the current state (rho^n, p^n), or the initial state (rho_a0, p_a0) as in the seed"),
         "shifting": F(BOOL, True, doc="particle shifting for regularity"),
         "shift_coef": F(NUM, 2.0, _nonneg, doc="shifting strength A in D = A l0 |u| dt + B l0^2"),
         "shift_floor": F(NUM, 0.0, _nonneg, doc="velocity-independent shifting B (per step)"),
@@ -250,6 +254,8 @@ class NumericsCfg:
     surface_enlarged: bool
     surface_offset: bool
     surface_gradient: str
+    interface_gradient: str
+    air_density: str
     linearisation: str
     shifting: bool
     shift_coef: float

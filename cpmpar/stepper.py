@@ -198,8 +198,15 @@ class Stepper:
             ps["x"][B] = self.motion.to_inertial(ps["xt"][B], tn1, mst)
             vw, aw = self.motion.kinematics(ps["x"][B], tn1, mst)
             ps["u"][B] = vw
+            # The fluid's prediction x* = x^n + dt u* carries the free fall dt^2 g, which the
+            # wall condition dp/dn = rho (g - a_w).n cancels.  The boundary particles are placed
+            # at the same predicted offset dt^2 (g - a_w), so the fluid/wall geometry of the
+            # predicted configuration (stencils, densities, the phase of wall particles at a
+            # water/air interface) is that of a fluid at rest against its walls.
+            wall_shift = dt * dt * (self.g - aw)
+            ps["x"][B] += wall_shift
         else:
-            vw = aw = np.zeros((0, self.dim))
+            vw = aw = wall_shift = np.zeros((0, self.dim))
         disp = np.zeros(1)
         if len(F):
             disp = np.sqrt(((dt * u_star) ** 2).sum(axis=1))
@@ -220,7 +227,8 @@ class Stepper:
         gid = ps["gid"]
         fluid_all = kind == FLUID
         grid = CellGrid(x, self.r_e)
-        mirror_x = self.motion.to_inertial(ps["mt"][B], tn1, mst) if len(B) else np.zeros((0, self.dim))
+        mirror_x = (self.motion.to_inertial(ps["mt"][B], tn1, mst) + wall_shift) if len(B) \
+            else np.zeros((0, self.dim))
         mir = walls.MirrorRows(x, mirror_x, B, grid, fluid_all, ps["phase"], self.r_max,
                                num.cond_tol, max_abs=np.inf)
         wet = mir.set_wetness(MAX_EXTRAPOLATION)
@@ -296,15 +304,7 @@ class Stepper:
         fl_K = np.zeros(len(F))
         inc = ~comp_F
         need_density = np.any(comp_F) or (np.any(inc) and num.source != "divergence")
-        if need_density:
-            # The wall condition dp/dn = rho (g - a_w).n already removes the predicted
-            # penetration dt^2 (g - a_w) of the walls; measuring compression against walls
-            # shifted by the same amount keeps the source from counting it twice.
-            xs = x.copy()
-            bl = ~fluid_all
-            if np.any(bl):
-                _, a_all = self.motion.kinematics(x[bl], tn1, mst)
-                xs[bl] += dt * dt * (self.g - a_all)
+        xs = x   # the walls already carry the predicted offset (step 2)
         if np.any(inc):
             if num.source != "divergence":
                 nds, _, _ = dens.number_density(st, xs, self.r_n, "mps")
@@ -320,9 +320,14 @@ class Stepper:
                 # (next to the free surface) is geometry, not expansion
                 fl_b[inc] = src_v + num.source_mix * np.minimum(src_d, 0.0)
         if np.any(comp_F):
-            na, _, _ = dens.number_density(st, xs, self.r_n, "linear")
             pidx = phase_F[comp_F]
-            rho_star = dens.intermediate_density(self.ph_rho0[pidx], na[comp_F], self.n0_a, self.kappa_a)
+            if num.air_density == "number_density":
+                # seed: rho* from the number density of the predicted positions
+                na, _, _ = dens.number_density(st, xs, self.r_n, "linear")
+                rho_star = dens.intermediate_density(self.ph_rho0[pidx], na[comp_F], self.n0_a, self.kappa_a)
+            else:
+                # Lagrangian continuity over the predictor: rho* = rho^n (1 - dt div u*)
+                rho_star = rho_F[comp_F] * (1.0 - dt * st.divergence(ps["us"])[comp_F])
             if num.linearisation == "initial":
                 rho_r, p_r = self.ph_rho0[pidx], self.ph_p0[pidx]
             else:
@@ -395,7 +400,7 @@ class Stepper:
             # divided by unequal pair densities would be a spurious force)
             heavy = int(np.argmax(self.ph_rho))
             use_min = (phase_F == heavy) & ~st.has_kind_neighbour(ps["phase"], heavy, invert=True)
-        grad = st.grad(p_grad, rp, minimum=use_min, x=x, gravity=self.g)
+        grad = st.grad(p_grad, rp, minimum=use_min, x=x, gravity=self.g, rho=ps["rho"])
         if num.surface_gradient == "linear":
             sfr = np.flatnonzero(surface_rows & (st.level < 2))
             if len(sfr):
@@ -403,6 +408,21 @@ class Stepper:
                                key=gid, order=1, active=active)
                 rp1, _ = pair_density(st1, ps["rho"], "arithmetic")
                 grad[sfr] = st1.grad(p_grad, rp1)
+        if num.interface_gradient == "same_phase" and len(F) and len(self.ph_rho) > 1:
+            # Rows next to another phase take grad p / rho from their own phase's particles
+            # only (quadratic fit, own density).  The pressure is continuous, so the coupling
+            # across the interface is carried by the PPE (pair densities, seed Eq. 5); with
+            # the pair-density gradient of seed Eq. 4 over both phases the grid-scale
+            # interface mode (neighbouring columns moving up and down in turn) is amplified
+            # under gravity at density ratios >= 2 (docs/validation.md, two-layer still water).
+            for q_ph in np.unique(phase_F):
+                rows = np.flatnonzero((phase_F == q_ph)
+                                      & st.has_kind_neighbour(ps["phase"], q_ph, invert=True))
+                if len(rows) == 0:
+                    continue
+                st1 = Stencils(x, F[rows], grid, self.r_e, self.r_max, num.weight, num.cond_tol,
+                               key=gid, active=active & (ps["phase"] == q_ph))
+                grad[rows] = st1.grad(p_grad) / ps["rho"][F[rows]][:, None]
         u_new = u_star - dt * grad
         acc = float(np.sqrt((grad * grad).sum(axis=1)).max()) if len(F) else 0.0
         x_new = x_n + dt * u_new
@@ -451,6 +471,9 @@ class Stepper:
         if any_true(comm, bad):
             raise InstabilityError(f"non-finite velocity or pressure at t = {tn1:.6g} s; "
                                    "reduce time.dt or time.cfl")
+        # references for diagnostics and tests (owned fluid rows F; local indices)
+        self.diag = {"F": F, "B": B, "surface": dirichlet[: len(F)], "dry": mir.dry,
+                     "mirror_mode": mir.mode, "grad": grad, "source": fl_b, "x": x.copy(), "st": st, "rp": rp}
         ps.drop_halo()
         nsurf = allsum(comm, int(np.count_nonzero(dirichlet)))
         nfall = allsum(comm, int(np.count_nonzero(st.level > 0)))

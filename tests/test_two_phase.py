@@ -1,0 +1,193 @@
+"""Two-phase water-air CPM (seed Eqs. 3-5): acceptance tests at CI size.
+
+* Two-layer still water (scenes/two_layer.toml): a closed box, water h = 0.1 m under air
+  0.1 m, density ratio 830, both incompressible, l0 = h/20, dt = 1 ms, to t sqrt(g/h) = 20.
+* Compressible piston (scenes/piston.toml): a 1 m water column on a closed 1 m air column,
+  omega^2 = gamma p0 / (rho_w L_w L_a) (method-notes section 8), adiabatic and isothermal.
+* Mixed scene (scenes/slosh_connected.toml at rest): free-surface water (vented air not
+  simulated) and a closed compressible pocket in one matrix.
+* Rank independence of a two-phase run (MPI).
+"""
+import math
+import os
+
+import numpy as np
+import pytest
+
+from cpmpar import scene
+from cpmpar.particles import FLUID
+from cpmpar.physics import gas
+from cpmpar.stepper import Stepper
+
+from conftest import SCENES, assert_all
+
+G = 9.81
+
+
+def _fluid(st):
+    ps = st.ps
+    n = ps.n_own
+    f = ps["kind"][:n] == FLUID
+    return {k: ps[k][:n][f] for k in ("gid", "x", "u", "p", "phase", "rho")}
+
+
+def _gather(comm, d):
+    out = {}
+    for k, v in d.items():
+        parts = comm.allgather(v)
+        out[k] = np.concatenate(parts)
+    o = np.argsort(out["gid"])
+    return {k: v[o] for k, v in out.items()}
+
+
+def _run(path, overrides, comm, steps=None, every=None):
+    sc = scene.load(path, overrides=overrides)
+    st = Stepper(sc, comm)
+    dt = sc.time.dt
+    n = steps if steps is not None else int(round(sc.time.end / dt))
+    t = 0.0
+    hist = []
+    for k in range(n):
+        st.step(t, dt)
+        t += dt
+        if every:
+            hist.append((t, np.array(st.probe_values)))
+    return sc, st, t, hist
+
+
+# ------------------------------------------------------------------------------------------
+@pytest.mark.timeout(600)
+def test_two_layer_still_water():
+    """After t sqrt(g/h) = 20: max|u| < 1e-3 sqrt(g h) in both phases; the pressure within 1 %
+    (of rho_w g h) of the piecewise-linear hydrostatic profile, slope rho_a g above the
+    interface and rho_w g below (up to the gauge constant of the closed box, which the
+    stepper pins); the interface flat within 0.1 l0; no particle changes phase or leaves."""
+    from mpi4py import MPI
+    sc, st, t, _ = _run(os.path.join(SCENES, "two_layer.toml"), [], MPI.COMM_SELF)
+    h = 0.1
+    assert t * math.sqrt(G / h) >= 20.0 - 1e-9
+    f = _fluid(st)
+    n_water = int(np.count_nonzero(f["phase"] == 0))
+    assert n_water == 400 and len(f["phase"]) == 800
+    speed = np.sqrt((f["u"] ** 2).sum(axis=1))
+    vmax = 1e-3 * math.sqrt(G * h)
+    for ph in (0, 1):
+        assert speed[f["phase"] == ph].max() < vmax, (ph, speed[f["phase"] == ph].max())
+    rw, ra = sc.phases[0].density, sc.phases[1].density
+    y = f["x"][:, 1]
+    shape = np.where(y < h, rw * G * (h - y), -ra * G * (y - h))
+    off = np.median(f["p"] - shape)
+    err = np.abs(f["p"] - shape - off).max() / (rw * G * h)
+    assert err < 0.01, err
+    # interface: top water row and bottom air row stay level
+    l0 = sc.l0
+    top_w = y[(f["phase"] == 0) & (y > h - l0)]
+    bot_a = y[(f["phase"] == 1) & (y < h + l0)]
+    assert len(top_w) == 20 and len(bot_a) == 20
+    assert np.ptp(top_w) < 0.1 * l0 and np.ptp(bot_a) < 0.1 * l0
+    # nothing left the box
+    assert np.all((f["x"] > 0) & (f["x"] < [0.1, 0.2]))
+
+
+# ------------------------------------------------------------------------------------------
+def _frequency(t, y):
+    """Mean frequency from the upward zero crossings of y - mean(y), Hz."""
+    y = y - y.mean()
+    s = np.sign(y)
+    i = np.flatnonzero((s[:-1] < 0) & (s[1:] >= 0))
+    tc = t[i] - y[i] * (t[i + 1] - t[i]) / (y[i + 1] - y[i])
+    assert len(tc) >= 3, "fewer than two periods"
+    return 1.0 / np.diff(tc).mean()
+
+
+@pytest.fixture(scope="module")
+def piston_runs():
+    from mpi4py import MPI
+    out = {}
+    for gamma in (1.4, 1.0):
+        sc, st, t, hist = _run(os.path.join(SCENES, "piston.toml"),
+                               [f"phase.air.gamma={gamma}", "time.end=1.6"], MPI.COMM_SELF,
+                               every=1)
+        tt = np.array([h[0] for h in hist])
+        p_air = np.array([h[1][0] for h in hist])
+        f0 = _fluid(st)
+        out[gamma] = dict(sc=sc, f=_frequency(tt, p_air), p_mean=p_air.mean(), fluid=f0,
+                          n_air0=int(np.count_nonzero(f0["phase"] == 1)))
+    return out
+
+
+@pytest.mark.timeout(600)
+def test_piston_frequency(piston_runs):
+    """Frequency within 2 % of omega^2 = gamma p0 / (rho_w L_w L_a), with p0 the mean absolute
+    air pressure of the run (111135 Pa by design), for gamma = 1.4 and gamma = 1; and the
+    ratio of the two within 2 % of sqrt(1.4)."""
+    for gamma, r in piston_runs.items():
+        sc = r["sc"]
+        p0 = sc.physics.p_atm + r["p_mean"]
+        assert abs(p0 - 111135.0) / 111135.0 < 0.005, p0
+        f_th = math.sqrt(gamma * p0 / (sc.phases[0].density * 1.0 * 1.0)) / (2 * math.pi)
+        assert abs(r["f"] / f_th - 1) < 0.02, (gamma, r["f"], f_th)
+    ratio = piston_runs[1.4]["f"] / piston_runs[1.0]["f"]
+    assert abs(ratio / math.sqrt(1.4) - 1) < 0.02, ratio
+
+
+@pytest.mark.timeout(600)
+def test_piston_air_mass_and_gas_law(piston_runs):
+    """Air mass is conserved exactly: every air particle keeps its mass rho_a0 l0^2 and its
+    phase, so the count of air particles is the initial 160; and after each solve the air
+    density is the polytropic law's, rho = rho0 (p/p0)^(1/gamma), to round-off."""
+    for gamma, r in piston_runs.items():
+        sc, f = r["sc"], r["fluid"]
+        air = f["phase"] == 1
+        assert int(np.count_nonzero(air)) == 160 == r["n_air0"]
+        assert np.all(f["x"][air, 1] < f["x"][~air, 1].min())     # air stays below the water
+        ph = sc.phases[1]
+        rho0 = ph.density * (ph.p0 / sc.physics.p_atm) ** (1 / gamma)
+        want = gas.density(f["p"][air] + sc.physics.p_atm, rho0, ph.p0, gamma)
+        assert np.allclose(f["rho"][air], want, rtol=1e-12, atol=0)
+
+
+# ------------------------------------------------------------------------------------------
+@pytest.mark.timeout(600)
+def test_mixed_scene_at_rest():
+    """scenes/slosh_connected.toml at rest: free-surface water in the left tank and the closed
+    compressible pocket in the right one, solved in one matrix.  Over 0.2 s the water stays
+    still (max|u| < 1e-2 sqrt(g d), d = 0.18 m), the pocket stays at p_atm (|p| < 1 % of
+    rho_w g d), and the bottom pressure of the left tank is rho_w g d within 3 %."""
+    from mpi4py import MPI
+    sc, st, t, _ = _run(os.path.join(SCENES, "slosh_connected.toml"),
+                        ["motion.type=none"], MPI.COMM_SELF, steps=200)
+    d = 0.18
+    f = _fluid(st)
+    rw = sc.phases[0].density
+    speed = np.sqrt((f["u"] ** 2).sum(axis=1))
+    assert speed.max() < 1e-2 * math.sqrt(G * d), speed.max()
+    air = f["phase"] == 1
+    assert np.abs(f["p"][air]).max() < 0.01 * rw * G * d, np.abs(f["p"][air]).max()
+    low = (~air) & (f["x"][:, 1] < 0.011) & (f["x"][:, 0] < 0.9)
+    p_bot = f["p"][low] + rw * G * f["x"][low, 1]      # extrapolated to y = 0
+    assert abs(np.median(p_bot) / (rw * G * d) - 1) < 0.03, np.median(p_bot)
+
+
+# ------------------------------------------------------------------------------------------
+@pytest.mark.mpi(min_size=2)
+@pytest.mark.timeout(300)
+def test_two_phase_rank_independence(comm):
+    """50 steps of the two-layer box on 2 ranks equal the serial run to solver tolerance:
+    with rtol 1e-12 the pressures agree within 1e-6 of rho_w g h and the velocities within
+    1e-9 m/s (at the default rtol 1e-8 the residual, ~1e-8 of the 6e5 Pa initial residual,
+    leaves differences of ~4e-3 Pa)."""
+    from mpi4py import MPI
+    path = os.path.join(SCENES, "two_layer.toml")
+    ov = ["scene.spacing=0.01", "solver.rtol=1e-12"]
+    _, st2, _, _ = _run(path, ov, comm, steps=50)
+    par = _gather(comm, _fluid(st2))
+    ser = None
+    if comm.rank == 0:
+        _, st1, _, _ = _run(path, ov, MPI.COMM_SELF, steps=50)
+        ser = _gather(MPI.COMM_SELF, _fluid(st1))
+    ser = comm.bcast(ser, root=0)
+    ok = (np.array_equal(ser["gid"], par["gid"])
+          and np.abs(ser["p"] - par["p"]).max() < 1e-6 * 1000 * G * 0.1
+          and np.abs(ser["u"] - par["u"]).max() < 1e-9)
+    assert_all(comm, ok, f"dp {np.abs(ser['p'] - par['p']).max():.3e} du {np.abs(ser['u'] - par['u']).max():.3e}")
