@@ -16,7 +16,7 @@ PYTEST     := -m pytest -q -p no:cacheprovider
 .PHONY: setup test test-serial test-mpi run check bench validate jobscript-check clean help
 
 help:
-	@echo "make setup | test | run | bench | validate | jobscript-check | clean"
+	@echo "make setup | test | run | check | bench | validate | jobscript-check | clean"
 
 setup: $(VENV)/.cpmpar-setup
 $(VENV)/.cpmpar-setup: setup.py requirements-test.txt tools/install_system_deps.sh
@@ -46,6 +46,10 @@ bench: setup
 
 validate: setup
 	$(PY) validation/run_validation.py
+
+## Validate the main job's scene and print its particle counts and memory estimate.
+check: setup
+	$(PY) -m cpmpar check scenes/slosh_connected.toml
 
 jobscript-check: setup
 	$(PY) jobscripts/render.py --check
