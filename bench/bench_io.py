@@ -10,7 +10,6 @@ checkpoint write (tmp file, rename, .prev rotation, fsync) and a checkpoint read
 validation.  ``run(comm)`` returns the numbers as a dict (for ``make bench``); the script
 prints a table and appends the dict as one JSON line to ``bench/tmp/bench_io.jsonl``.
 """
-import json
 import os
 import shutil
 import sys
@@ -18,8 +17,11 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
+sys.path.insert(0, HERE)
 
 import numpy as np  # noqa: E402
+
+from benchlib import save  # noqa: E402
 
 import cpmpar.env  # noqa: E402,F401
 from cpmpar.io import FieldWriter, read_checkpoint, write_checkpoint  # noqa: E402
@@ -108,15 +110,14 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--particles", type=float, default=N_PARTICLES, help="global count")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--out", help="also write the result dict (JSON) to this file")
     args = ap.parse_args(argv)
     from mpi4py import MPI
     comm = MPI.COMM_WORLD
     res = run(comm, int(args.particles), repeat=args.repeat)
     if comm.rank == 0:
         print(table(res))
-        os.makedirs(os.path.join(HERE, "tmp"), exist_ok=True)
-        with open(os.path.join(HERE, "tmp", "bench_io.jsonl"), "a") as fh:
-            fh.write(json.dumps(res, sort_keys=True) + "\n")
+        save(res, "bench_io", args.out)
     return res
 
 

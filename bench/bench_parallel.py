@@ -29,7 +29,6 @@ perfect scaling keeps it constant.  The best of ``repeat`` steps is reported.
 ``run(comm)`` returns the numbers as a dict; the script prints a table and appends the dict
 as one JSON line to ``bench/tmp/bench_parallel.jsonl``.
 """
-import json
 import os
 import platform
 import sys
@@ -38,8 +37,11 @@ from types import SimpleNamespace
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
+sys.path.insert(0, HERE)
 
 import numpy as np  # noqa: E402
+
+from benchlib import save  # noqa: E402
 
 import cpmpar.env as cenv  # noqa: E402
 
@@ -396,6 +398,7 @@ def main(argv=None):
     ap.add_argument("--reuse", action="store_true", help="also time AMG hierarchy re-use")
     ap.add_argument("--amg-sweep", action="store_true", help="also try BoomerAMG option sets")
     ap.add_argument("--no-save", action="store_true")
+    ap.add_argument("--out", help="also write the result dict (JSON) to this file")
     args, petsc_args = ap.parse_known_args(argv)
     cenv.set_petsc_argv(petsc_args)      # e.g. -ppe_ksp_type bcgs
     from mpi4py import MPI
@@ -406,10 +409,7 @@ def main(argv=None):
     res["petsc_options"] = petsc_args
     if comm.rank == 0:
         print(table(res))
-        if not args.no_save:
-            os.makedirs(os.path.join(HERE, "tmp"), exist_ok=True)
-            with open(os.path.join(HERE, "tmp", "bench_parallel.jsonl"), "a") as fh:
-                fh.write(json.dumps(res, sort_keys=True) + "\n")
+        save(res, "bench_parallel", args.out, jsonl=not args.no_save)
     return res
 
 
