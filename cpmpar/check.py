@@ -12,8 +12,8 @@ from .physics.motion import TankMotion
 
 # bytes per particle, measured on the dam break (see docs/performance.md): persistent
 # fields, step work arrays, stencils, the PETSc matrix and the AMG hierarchy
-BYTES_PER_PARTICLE = 2600
-BASE_BYTES_PER_RANK = 180 * 2 ** 20
+BYTES_PER_PARTICLE = 3600   # peak RSS 3.4-3.8 kB per particle at 1e5 (bench_step.py, 1 and 2 ranks)
+BASE_BYTES_PER_RANK = 205 * 2 ** 20   # a 2e3-particle run
 
 
 def check(scene, comm):
