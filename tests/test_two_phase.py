@@ -1,7 +1,7 @@
 """Two-phase water-air CPM (seed Eqs. 3-5): acceptance tests at CI size.
 
 * Two-layer still water (scenes/two_layer.toml): a closed box, water h = 0.1 m under air
-  0.1 m, density ratio 830, both incompressible, l0 = h/20, dt = 1 ms, to t sqrt(g/h) = 20.
+  0.1 m, density ratio 1000, both incompressible, l0 = h/20, dt = 1 ms, to t sqrt(g/h) = 20.
 * Compressible piston (scenes/piston.toml): a 1 m water column on a closed 1 m air column,
   omega^2 = gamma p0 / (rho_w L_w L_a) (method-notes section 8), adiabatic and isothermal.
 * Mixed scene (scenes/slosh_connected.toml at rest): free-surface water (vented air not
