@@ -1,0 +1,1049 @@
+"""Long validation runs of cpmpar: writes validation/results.json, docs/validation.md and the
+figures in docs/figures/.
+
+    make validate                                        # every case (about an hour on 2 cores)
+    .venv/bin/python validation/run_validation.py --only sloshing piston
+    .venv/bin/python validation/run_validation.py --quick           # coarse smoke test
+    .venv/bin/python validation/run_validation.py --docs-only       # rewrite the docs from results.json
+    .venv/bin/python validation/run_validation.py --list
+
+Every case is a function ``case_<name>(ctx)`` that runs its scenes (each run a separate
+process, ``validation/worker.py``, serial or under ``mpirun -n 2``), measures, draws one
+figure and returns a result: criterion, measured value, pass/fail, wall time, ranks, the
+runs (status, error, time reached) and a markdown section.  ``--only`` runs some cases and
+merges them into the existing results.json; the document is always rebuilt from the whole
+of results.json, so a case not run is listed as such.  A run that fails (pressure solve
+diverges, instability) is recorded with the time it reached and the error, and the case
+reports what it measured up to there.
+
+``--quick`` uses coarse spacings and short end times and writes to validate_out/quick/
+(results.json, validation.md, figures/), never to docs/: it tests the script, not the solver.
+"""
+import argparse
+import datetime as _dt
+import hashlib
+import json
+import math
+import os
+import platform
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+SCENES = os.path.join(ROOT, "scenes")
+PY = sys.executable
+WORKER = os.path.join(HERE, "worker.py")
+G = 9.81
+RHO_W = 1000.0
+RUN_TIMEOUT_S = 50 * 60        # a run still going after this is killed and reported
+
+sys.path.insert(0, ROOT)
+
+
+# ---------------------------------------------------------------------------------------
+# context: where things go, the machine, running one scene
+class Ctx:
+    def __init__(self, quick, out_root=None):
+        self.quick = quick
+        if quick:
+            base = os.path.join(ROOT, "validate_out", "quick")
+            self.out = os.path.join(base, "runs")
+            self.results = os.path.join(base, "results.json")
+            self.doc = os.path.join(base, "validation.md")
+            self.figdir = os.path.join(base, "figures")
+        else:
+            self.out = os.path.join(ROOT, "validate_out", "validation")
+            self.results = os.path.join(HERE, "results.json")
+            self.doc = os.path.join(ROOT, "docs", "validation.md")
+            self.figdir = os.path.join(ROOT, "docs", "figures")
+        if out_root:
+            self.out = out_root
+        os.makedirs(self.out, exist_ok=True)
+        os.makedirs(self.figdir, exist_ok=True)
+
+    def fig(self, name):
+        """(absolute path, path relative to the document) of a figure."""
+        p = os.path.join(self.figdir, name)
+        return p, os.path.relpath(p, os.path.dirname(self.doc))
+
+    def run(self, label, scene, overrides=(), ranks=1, measure=("umax",), every=0.0, timeout=None):
+        """Run one scene in a worker process; returns the worker's record with the arrays
+        (``rec``) and the probes (``probes``: (t, {name: values}) or None)."""
+        out = os.path.join(self.out, label)
+        os.makedirs(out, exist_ok=True)
+        for f in ("worker.json", "worker.npz", "summary.json", "probes.h5", "probes.csv",
+                  "fields.h5", "fields.xdmf", "checkpoint.h5", "checkpoint.prev.h5"):
+            if os.path.exists(os.path.join(out, f)):
+                os.remove(os.path.join(out, f))
+        spec = {"scene": os.path.join(SCENES, scene), "overrides": list(overrides), "out": out,
+                "measure": list(measure), "every": every}
+        spec_path = os.path.join(out, "spec.json")
+        with open(spec_path, "w") as fh:
+            json.dump(spec, fh, indent=1)
+        if ranks == 1:
+            cmd = [PY, WORKER, spec_path]
+        else:
+            cmd = ["mpirun", "--oversubscribe", "-n", str(ranks), PY, "-m", "mpi4py", WORKER, spec_path]
+        load0 = os.getloadavg()[0]
+        t0 = time.perf_counter()
+        print(f"  run {label}: {scene} {' '.join(overrides)} ({ranks} rank{'s' if ranks > 1 else ''})",
+              flush=True)
+        timeout = timeout or (600 if self.quick else RUN_TIMEOUT_S)
+        with open(os.path.join(out, "worker.log"), "w") as log:
+            proc = subprocess.Popen(cmd, cwd=ROOT, env=_clean_env(), stdout=log, stderr=subprocess.STDOUT,
+                                    start_new_session=True)
+            try:
+                rc = proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)     # the worker's own process group only
+                proc.wait()
+                rc = f"killed after the {timeout} s limit"
+        with open(os.path.join(out, "worker.log")) as fh:
+            tail = fh.read()[-4000:]
+        wall = time.perf_counter() - t0
+        res = {"label": label, "scene": scene, "overrides": list(overrides), "ranks": ranks,
+               "status": "no result", "error": None, "t_reached": 0.0, "steps": 0}
+        wj = os.path.join(out, "worker.json")
+        if os.path.exists(wj):
+            with open(wj) as fh:
+                res.update(json.load(fh))
+            res.pop("spec", None)
+        if res["status"] == "no result" or rc not in (0,):
+            res["error"] = res.get("error") or f"worker exit {rc}: {tail[-1500:]}"
+            if res["status"] == "completed":
+                res["status"] = f"worker exit {rc}"
+        res["process_wall_s"] = wall
+        res["load_avg"] = [load0, os.getloadavg()[0]]
+        res.setdefault("wall_s", wall)
+        res["rec"] = {}
+        if os.path.exists(os.path.join(out, "worker.npz")):
+            with np.load(os.path.join(out, "worker.npz")) as z:
+                res["rec"] = {k: z[k] for k in z.files}
+        res["probes"] = None
+        try:
+            from cpmpar.io.probes import read_probes
+            res["probes"] = read_probes(out)
+        except Exception:   # noqa: BLE001 - no probes written (failed at start-up)
+            pass
+        res["out"] = out
+        print(f"    -> {res['status']}, t = {res['t_reached']:.4g} s, {res['steps']} steps, "
+              f"{res['wall_s']:.1f} s" + (f"; {res['error'][:300]}" if res.get("error") else ""),
+              flush=True)
+        return res
+
+
+def _clean_env():
+    keep = ("OMPI_ALLOW_RUN_AS_ROOT", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM",
+            "OMPI_MCA_rmaps_base_oversubscribe")
+    env = {k: v for k, v in os.environ.items()
+           if not (k.startswith(("OMPI_", "PMIX_", "ORTE_", "OPAL_")) and k not in keep)}
+    env.update(PYTHONUNBUFFERED="1", OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMPI_MCA_rmaps_base_oversubscribe="1")
+    env.setdefault("PETSC_DIR", "/usr/lib/petscdir/petsc3.18/x86_64-linux-gnu-real")
+    return env
+
+
+def run_info(r):
+    """The JSON-able part of a run record."""
+    keys = ("label", "scene", "overrides", "ranks", "status", "error", "t_reached", "end",
+            "steps", "wall_s", "l0", "counts", "ksp_its_mean", "load_avg")
+    return {k: r.get(k) for k in keys if k in r}
+
+
+def machine():
+    cpu = platform.processor() or ""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            m = re.search(r"model name\s*:\s*(.*)", fh.read())
+            cpu = m.group(1).strip() if m else cpu
+    except OSError:
+        pass
+    mem = ""
+    try:
+        with open("/proc/meminfo") as fh:
+            kb = int(re.search(r"MemTotal:\s*(\d+)", fh.read()).group(1))
+            mem = f", {kb / 2**20:.1f} GiB"
+    except (OSError, AttributeError):
+        pass
+    return f"{cpu}, {os.cpu_count()} cores{mem}"
+
+
+def source_state():
+    """Commit and the uncommitted changes of the solver (cpmpar/, scenes/) at this moment."""
+    def git(*a):
+        try:
+            return subprocess.run(["git", *a], cwd=ROOT, capture_output=True, text=True,
+                                  timeout=30).stdout.strip()
+        except Exception:   # noqa: BLE001
+            return ""
+    dirty = git("status", "--porcelain", "--", "cpmpar", "scenes").splitlines()
+    diff = git("diff", "HEAD", "--", "cpmpar", "scenes")
+    return {"commit": git("rev-parse", "--short=10", "HEAD"),
+            "modified": [l[3:] for l in dirty],
+            "diff_sha": hashlib.sha256(diff.encode()).hexdigest()[:12] if diff else None}
+
+
+# ---------------------------------------------------------------------------------------
+# measurement helpers
+def zero_crossings(t, s, direction=0):
+    """Times where s changes sign (linear interpolation); direction +1: upward only."""
+    t, s = np.asarray(t, float), np.asarray(s, float)
+    sg = np.sign(s)
+    if direction > 0:
+        i = np.flatnonzero((sg[:-1] < 0) & (sg[1:] >= 0))
+    else:
+        i = np.flatnonzero(sg[1:] != sg[:-1])
+    return t[i] - s[i] * (t[i + 1] - t[i]) / (s[i + 1] - s[i])
+
+
+def period_from_crossings(t, s):
+    """Mean period from all zero crossings (first to last), s; nan with < 3 crossings."""
+    tc = zero_crossings(t, s)
+    if len(tc) < 3:
+        return math.nan, tc
+    return 2 * (tc[-1] - tc[0]) / (len(tc) - 1), tc
+
+
+def fmt_pct(x, digits=2):
+    return "n/a" if x is None or not np.isfinite(x) else f"{100 * x:+.{digits}f} %"
+
+
+def fmt(x, spec=".3g"):
+    return "n/a" if x is None or (isinstance(x, float) and not np.isfinite(x)) else format(x, spec)
+
+
+def _cell(c):
+    """A table cell: '|' escaped unless it already is."""
+    return re.sub(r"(?<!\\)\|", r"\\|", str(c))
+
+
+def md_table(head, rows):
+    out = ["| " + " | ".join(_cell(c) for c in head) + " |", "|" + "---|" * len(head)]
+    out += ["| " + " | ".join(_cell(c) for c in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def status_line(r):
+    if r["status"] == "completed":
+        return f"completed to t = {r['t_reached']:.4g} s ({r['steps']} steps)"
+    return (f"**{r['status']}** at t = {r['t_reached']:.4g} s of {r.get('end', '?')} s "
+            f"after {r['steps']} steps: `{(r.get('error') or '').splitlines()[0][:300] if r.get('error') else ''}`")
+
+
+def plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as p
+    return p
+
+
+def total_wall(runs):
+    return float(sum(r.get("wall_s") or 0.0 for r in runs))
+
+
+# ---------------------------------------------------------------------------------------
+# 1. still water
+def case_still_water(ctx):
+    H = 0.2
+    sp, end = (0.01, 0.3) if ctx.quick else (H / 50, 2.9)
+    r = ctx.run("still_water", "hydrostatic.toml",
+                [f"scene.spacing={sp}", f"time.end={end}", "output.fields_every=0"], ranks=2,
+                measure=("umax", "final"))
+    p_mid0, p_bot0 = RHO_W * G * H / 2, RHO_W * G * (H - 0.005)
+    t, cols = r["probes"] if r["probes"] else (np.zeros(0), {})
+    e_mid = float(np.abs(cols["P_mid"] / p_mid0 - 1).max()) if len(t) else math.nan
+    e_bot = float(np.abs(cols["P_bottom"] / p_bot0 - 1).max()) if len(t) else math.nan
+    u = r["rec"].get("umax", np.zeros(0))
+    u_rel = float(u.max() / math.sqrt(G * H)) if len(u) else math.nan
+    n0 = r.get("counts", {}).get("water")
+    n1 = int(len(r["rec"]["final_gid"])) if "final_gid" in r["rec"] else None
+    ok = (r["status"] == "completed" and e_mid < 0.01 and u_rel < 1e-3 and n0 == n1)
+    tau = end * math.sqrt(G / H)
+    path, rel = ctx.fig("still_water.png")
+    p = plt()
+    fig, ax = p.subplots(1, 2, figsize=(10, 3.6))
+    if len(t):
+        ax[0].plot(t * math.sqrt(G / H), 100 * (cols["P_mid"] / p_mid0 - 1), label="P_mid (0.1, 0.1)")
+        ax[0].plot(t * math.sqrt(G / H), 100 * (cols["P_bottom"] / p_bot0 - 1), label="P_bottom (0, 0.005)")
+    ax[0].set(xlabel="t sqrt(g/H)", ylabel="p / p_hydrostatic - 1 (%)", title=f"still water, l0 = H/{H / sp:.0f}")
+    ax[0].legend()
+    if len(u):
+        ax[1].semilogy(r["rec"]["t"] * math.sqrt(G / H), np.maximum(u / math.sqrt(G * H), 1e-16))
+    ax[1].axhline(1e-3, color="r", ls="--", label="criterion 1e-3")
+    ax[1].set(xlabel="t sqrt(g/H)", ylabel="max |u| / sqrt(gH)")
+    ax[1].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    p.close(fig)
+    measured = f"P_mid err {fmt(100 * e_mid)} %, max\\|u\\| {fmt(u_rel)} sqrt(gH)"
+    table = md_table(["quantity", "criterion", "measured"], [
+        ["max over the run of \\|P_mid / (rho g H/2) - 1\\| (probe (0.1, 0.1), 981 Pa)", "< 1 %", f"{fmt(100 * e_mid, '.3g')} %"],
+        ["max over the run of \\|P_bottom / (rho g (H - 0.005)) - 1\\|", "(reported)", f"{fmt(100 * e_bot, '.3g')} %"],
+        ["max over the run of max\\|u\\| / sqrt(gH)", "< 1e-3", fmt(u_rel)],
+        ["fluid particle count, start -> end", "conserved", f"{n0} -> {n1}"]])
+    md = f"""Still water in the closed tank of `scenes/hydrostatic.toml` (depth H = 0.2 m, width 0.2 m),
+l0 = H/{H / sp:.0f} = {sp:g} m, fixed dt = 1e-3 s, to t = {end} s (t sqrt(g/H) = {tau:.1f}), on 2 ranks.
+Run: {status_line(r)}; particles {r.get('counts')}; wall time {r['wall_s']:.0f} s.
+
+{table}
+
+![still water]({rel})
+"""
+    return dict(criterion="P_mid err < 1 %, max|u| < 1e-3 sqrt(gH)", measured=measured, passed=bool(ok),
+                ranks=2, wall_s=r["wall_s"], figure=rel, runs=[run_info(r)], section=md,
+                numbers=dict(e_mid=e_mid, e_bot=e_bot, u_rel=u_rel, n0=n0, n1=n1, l0=sp, end=end))
+
+
+# ---------------------------------------------------------------------------------------
+# 2. dam break
+A_DB = 0.1
+MM_T = np.array([0.832, 1.219, 1.997, 2.547, 3.345, 4.034, 5.091, 5.685, 6.306])
+MM_Z = np.array([1.217, 1.474, 2.292, 2.995, 4.134, 4.944, 6.980, 7.945, 8.966])
+DB_RANKS = 2
+DB_LIMIT_S = 40 * 60
+
+
+def _front_errors(r):
+    fac = math.sqrt(2 * G / A_DB)
+    tf, zf = r["rec"].get("t_front", np.zeros(0)), r["rec"].get("front", np.zeros(0))
+    T, Z = tf * fac, zf / A_DB
+    sel = (MM_T > 1.5) & (MM_T < 6.0) & (MM_T <= (T[-1] if len(T) else 0.0))
+    z = np.interp(MM_T[sel], T, Z) if len(T) else np.zeros(0)
+    return T, Z, MM_T[sel], z, z / MM_Z[sel] - 1
+
+
+def case_dambreak(ctx):
+    fac = math.sqrt(2 * G / A_DB)
+    res_list = [10, 20] if ctx.quick else [10, 20, 40]
+    end_full = 0.12 if ctx.quick else 0.45            # T = 6.3
+    runs, notes = [], []
+    for n in res_list:
+        sp = A_DB / n
+        end = end_full
+        if n == 40 and runs:
+            # estimate the cost first: 20 steps at a/40, and the step count of a/20 doubled
+            # (the automatic step is cfl l0 / max|u|)
+            pre = ctx.run("dambreak_a40_estimate", "dambreak.toml",
+                          [f"scene.spacing={sp}", "time.end=0.0025", "output.fields_every=0"],
+                          ranks=DB_RANKS, measure=())
+            prev = ([q for q in runs if q["steps"] > 0] or runs)[-1]
+            per_step = pre["wall_s"] / max(pre["steps"], 1)
+            est = per_step * (n / prev["n"]) * prev["steps"] * end / max(prev["t_reached"], 1e-9)
+            notes.append(f"Estimate before the a/40 run: {pre['steps']} steps took {pre['wall_s']:.1f} s "
+                         f"(with start-up) on {DB_RANKS} ranks; with {n // prev['n']}x the a/{prev['n']} step count "
+                         f"({prev['steps']} steps to t = {prev['t_reached']:.3g} s) the run to T = 6.3 "
+                         f"would take about {est / 60:.0f} min.")
+            if est > DB_LIMIT_S:
+                end = 4.0 / fac
+                notes.append(f"That exceeds {DB_LIMIT_S // 60} min, so a/40 was run to T = 4 only "
+                             f"(t = {end:.4f} s).")
+        r = ctx.run(f"dambreak_a{n}", "dambreak.toml",
+                    [f"scene.spacing={sp}", f"time.end={end:.6g}", "output.fields_every=0"],
+                    ranks=DB_RANKS, measure=("front", "umax", "final"), every=0.0025 if not ctx.quick else 0.005)
+        r["n"] = n
+        r.setdefault("l0", sp)
+        runs.append(r)
+    rows, summary_err = [], {}
+    path, rel = ctx.fig("dambreak.png")
+    p = plt()
+    fig, ax = p.subplots(1, 2, figsize=(11, 4))
+    for r in runs:
+        T, Z, Tm, z, e = _front_errors(r)
+        summary_err[r["n"]] = e
+        ax[0].plot(T, Z, label=f"cpmpar a/{r['n']}")
+        if len(e):
+            ax[1].plot(Tm, 100 * e, "o-", label=f"a/{r['n']}")
+        n1 = len(r["rec"]["final_gid"]) if "final_gid" in r["rec"] else None
+        rows.append([f"a/{r['n']} ({r['l0']:g} m)", status_line(r), r.get("counts", {}).get("water"),
+                     n1, f"{r['wall_s']:.0f}"]
+                    + [fmt_pct(np.interp(tm, Tm, e) if tm in Tm else math.nan, 1) for tm in MM_T[(MM_T > 1.5) & (MM_T < 6)]]
+                    + [fmt_pct(np.max(np.abs(e)) if len(e) else math.nan, 1)])
+    ax[0].plot(MM_T, MM_Z, "ks", label="Martin & Moyce (1952)")
+    ax[0].plot(MM_T, MM_Z * 1.1, "k:", lw=0.8, label="M&M +-10 %")
+    ax[0].plot(MM_T, MM_Z * 0.9, "k:", lw=0.8)
+    ax[0].set(xlabel="T = t sqrt(2g/a)", ylabel="Z = x_front / a", title="dam-break front", xlim=(0, 6.5))
+    ax[0].legend()
+    ax[1].axhspan(-10, 10, color="g", alpha=0.1, label="criterion +-10 %")
+    ax[1].axhline(0, color="k", lw=0.5)
+    ax[1].set(xlabel="T", ylabel="Z / Z_M&M - 1 (%)", title="front relative to Martin & Moyce")
+    ax[1].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    p.close(fig)
+    main = runs[-1]
+    e_main = summary_err[main["n"]]
+    ok = main["status"] == "completed" and len(e_main) > 0 and bool(np.all(np.abs(e_main) < 0.10))
+    T_last = main["t_reached"] * fac
+    head = (["l0", "run", "water start", "water end", "wall s"]
+            + [f"T = {tm}" for tm in MM_T[(MM_T > 1.5) & (MM_T < 6)]] + ["max \\|err\\|"])
+    md = f"""Martin & Moyce (1952) column, `scenes/dambreak.toml`: a = 0.1 m wide, 2a high, in a
+1.0 x 0.3 m tank, automatic step (cfl 0.1, dt_max 2.5e-4 s), {DB_RANKS} ranks.  Front
+Z = x_front/a, x_front the largest x of a fluid particle with at least 3 fluid neighbours
+within 1.5 l0 (a detached droplet does not count; as tests/test_flow_single_phase.py),
+sampled every 2.5 ms; T = t sqrt(2g/a).  Criterion: within +-10 % of Martin & Moyce at
+their points 1.5 < T < 6.  {' '.join(notes)}
+
+{md_table(head, rows)}
+
+The a/{main['n']} run reached T = {T_last:.2f}.  The solver runs ahead of the experiment
+(no gate, no floor friction; method-notes section 8 quotes 5-15 % for particle methods).
+
+![dam break]({rel})
+"""
+    errs = {f"a/{k}": (float(np.max(np.abs(v))) if len(v) else None) for k, v in summary_err.items()}
+    measured = (f"a/{main['n']}: Z {fmt_pct(float(e_main.min()) if len(e_main) else math.nan, 1)} .. "
+                f"{fmt_pct(float(e_main.max()) if len(e_main) else math.nan, 1)} vs M&M (T <= {T_last:.1f})")
+    return dict(criterion="Z within +-10 % of M&M, 1.5 < T < 6", measured=measured, passed=ok,
+                ranks=DB_RANKS, wall_s=total_wall(runs), figure=rel, runs=[run_info(r) for r in runs],
+                section=md,
+                numbers=dict(max_abs_err=errs, T_reached={f"a/{r['n']}": r["t_reached"] * fac for r in runs},
+                             err_at_points={f"a/{k}": v.tolist() for k, v in summary_err.items()},
+                             wall_s={f"a/{r['n']}": r["wall_s"] for r in runs},
+                             status={f"a/{r['n']}": r["status"] for r in runs}))
+
+
+# ---------------------------------------------------------------------------------------
+# 3. sloshing free decay
+T1_SLOSH = 2 * math.pi / math.sqrt(G * math.pi * math.tanh(math.pi * 0.5))   # 1.1818 s
+
+
+def case_sloshing(ctx):
+    spacings = [0.05, 0.025] if ctx.quick else [0.05, 0.025, 0.02, 1 / 60]
+    end = 2.0 if ctx.quick else None
+    runs = []
+    for sp in spacings:
+        ov = [f"scene.spacing={sp:.6g}", "output.fields_every=0"] + ([f"time.end={end}"] if end else [])
+        r = ctx.run(f"sloshing_l{sp:.4f}", "sloshing.toml", ov, ranks=1, measure=("umax",))
+        t, cols = r["probes"] if r["probes"] else (np.zeros(0), {})
+        s = cols["eta_left"] - cols["eta_right"] if len(t) else np.zeros(0)
+        per, tc = period_from_crossings(t, s) if len(t) > 2 else (math.nan, [])
+        r.update(sp=sp, period=per, err=per / T1_SLOSH - 1, n_cross=len(tc),
+                 span=(tc[-1] - tc[0]) if len(tc) else 0.0, s=(t, s))
+        # amplitude: half of the peak-to-peak of eta_left - eta_right per half period
+        runs.append(r)
+    main = next((r for r in runs if abs(r["sp"] - 0.02) < 1e-9), runs[-1])
+    ok = main["status"] == "completed" and abs(main["err"]) < 0.02
+    path, rel = ctx.fig("sloshing.png")
+    p = plt()
+    fig, ax = p.subplots(1, 2, figsize=(11, 4))
+    for r in runs:
+        t, s = r["s"]
+        ax[0].plot(t, s, label=f"l0 = {r['sp']:.4g} (h/{0.5 / r['sp']:.0f})")
+    ax[0].set(xlabel="t (s)", ylabel="eta_left - eta_right (m)", title="first-mode free decay")
+    ax[0].legend()
+    ax[1].plot([0.5 / r["sp"] for r in runs], [100 * r["err"] for r in runs], "o-")
+    ax[1].axhspan(-2, 2, color="g", alpha=0.1, label="criterion +-2 %")
+    ax[1].axhline(0, color="k", lw=0.5)
+    ax[1].set(xlabel="h / l0", ylabel="T / T1 - 1 (%)", title=f"period vs T1 = {T1_SLOSH:.4f} s")
+    ax[1].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    p.close(fig)
+    rows = [[f"{r['sp']:.4g} (h/{0.5 / r['sp']:.0f})", status_line(r), r.get("counts", {}).get("water"),
+             r["n_cross"], f"{r['span']:.3f}", fmt(r["period"], ".4f"), fmt_pct(r["err"]),
+             f"{r['wall_s']:.0f}"] for r in runs]
+    md = f"""First-mode free decay in `scenes/sloshing.toml` (L = 1.0 m, h = 0.5 m, initial surface
+eta = 0.01 cos(pi x / L), free-slip walls, cfl 0.2, dt_max 2e-3 s, to t = {end or 3.6} s), serial.
+The period is taken from the zero crossings of eta_left - eta_right (gauges at x = 0.01 and
+0.99 m; the first mode is antisymmetric), averaged from the first to the last crossing.
+Linear theory T1 = 2 pi / sqrt(g k tanh(k h)) = {T1_SLOSH:.4f} s.  Criterion: the scene as it
+is (l0 = 0.02 m = h/25) within 2 % of T1; the other spacings feed the accuracy-against-wall-time
+table.
+
+{md_table(["l0 (m)", "run", "water", "crossings", "span (s)", "period (s)", "vs T1", "wall s"], rows)}
+
+![sloshing]({rel})
+"""
+    return dict(criterion="period within 2 % of T1 = 1.1818 s (l0 = 0.02)",
+                measured=f"{fmt(main['period'], '.4f')} s ({fmt_pct(main['err'])})", passed=bool(ok),
+                ranks=1, wall_s=total_wall(runs), figure=rel, runs=[run_info(r) for r in runs], section=md,
+                numbers=dict(points=[dict(l0=r["sp"], period=r["period"], err=r["err"], wall_s=r["wall_s"],
+                                          status=r["status"]) for r in runs]))
+
+
+# ---------------------------------------------------------------------------------------
+# 4. SPHERIC Test 10
+def case_spheric10(ctx):
+    Tex, h, L = 1.6295, 0.093, 0.9
+    ov = ["output.fields_every=0"] + (["scene.spacing=0.0186", "time.end=0.5"] if ctx.quick else [])
+    r = ctx.run("spheric10", "spheric10.toml", ov, ranks=2, measure=("umax",))
+    t, cols = r["probes"] if r["probes"] else (np.zeros(0), {})
+    s1 = cols.get("sensor1", np.zeros(0))
+    u = r["rec"].get("umax", np.zeros(0))
+    umax = float(u.max()) if len(u) else math.nan
+    finite = bool(len(t) and all(np.all(np.isfinite(v)) for v in cols.values()))
+    peaks = []
+    for k in range(int(math.ceil(r.get("end", 4.8885) / Tex - 1e-9))):
+        m = (t >= k * Tex) & (t < (k + 1) * Tex)
+        if np.any(m):
+            i = np.argmax(s1[m])
+            peaks.append(dict(period=k + 1, p_max=float(s1[m][i]), t_max=float(t[m][i]),
+                              p_min=float(s1[m].min())))
+    ok = r["status"] == "completed" and finite and umax < 2 * math.sqrt(G * h)
+    path, rel = ctx.fig("spheric10.png")
+    p = plt()
+    fig, ax = p.subplots(figsize=(10, 3.8))
+    if len(t):
+        ax.plot(t, s1, lw=0.7, label="sensor 1 (left wall, y = 0.093 m)")
+        ax.plot([q["t_max"] for q in peaks], [q["p_max"] for q in peaks], "rv", label="peak per period")
+    for k in range(len(peaks) + 1):
+        ax.axvline(k * Tex, color="k", lw=0.4, ls=":")
+    ax.set(xlabel="t (s)", ylabel="gauge pressure (Pa)",
+           title="SPHERIC Test 10, low filling, roll 4 deg, T = 1.6295 s")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    p.close(fig)
+    rows = [[q["period"], f"{q['t_max']:.3f}", f"{q['p_max']:.0f}", f"{q['p_min']:.0f}"] for q in peaks]
+    md = f"""SPHERIC Test 10 (Souto-Iglesias et al.), `scenes/spheric10.toml` as it is: 0.900 x 0.508 m
+tank, water 0.093 m deep, rolled +-4 deg about the centre of its bottom with period 1.6295 s
+(0.5 s ramp), l0 = h/15 = 0.0062 m, cfl 0.2, dt_max 1e-3 s, three excitation periods, 2 ranks.
+No experimental pressure file is available in this environment, so the history is plotted and
+the peaks are reported, not compared.  Criterion: no blow-up (the run completes, every probe
+value finite, max\\|u\\| < 2 sqrt(g h) = {2 * math.sqrt(G * h):.2f} m/s).
+
+Run: {status_line(r)}; particles {r.get('counts')}; wall time {r['wall_s']:.0f} s;
+max\\|u\\| over the run {fmt(umax)} m/s; all probe values finite: {finite}.
+
+{md_table(["excitation period", "t of peak (s)", "sensor-1 peak (Pa)", "sensor-1 min (Pa)"], rows)}
+
+![spheric10]({rel})
+"""
+    return dict(criterion="no blow-up (completes, finite, max|u| < 2 sqrt(gh))",
+                measured=f"{r['status']}, max\\|u\\| {fmt(umax)} m/s, sensor-1 peaks "
+                         + ", ".join(f"{q['p_max']:.0f}" for q in peaks) + " Pa",
+                passed=bool(ok), ranks=2, wall_s=r["wall_s"], figure=rel, runs=[run_info(r)], section=md,
+                numbers=dict(umax=umax, peaks=peaks, finite=finite))
+
+
+# ---------------------------------------------------------------------------------------
+# 5. two-layer still water
+def case_two_layer(ctx):
+    h = 0.1
+    vref = math.sqrt(G * h)
+    base = ["output.fields_every=0"] + (["scene.spacing=0.01", "time.end=0.3"] if ctx.quick else [])
+    combos = [(pd, ig) for pd in ("segment", "arithmetic") for ig in ("same_phase", "pair")]
+    from cpmpar import scene as scene_mod
+    sc = scene_mod.load(os.path.join(SCENES, "two_layer.toml"))
+    dens = {ph.name: ph.density for ph in sc.phases}
+    rho_w, rho_a = dens["water"], dens["air"]
+    runs = []
+    for pd, ig in combos:
+        r = ctx.run(f"two_layer_{pd}_{ig}", "two_layer.toml",
+                    base + [f"numerics.pair_density={pd}", f"numerics.interface_gradient={ig}"],
+                    ranks=1, measure=("umax", "final"))
+        r.update(pd=pd, ig=ig)
+        rec = r["rec"]
+        up = rec.get("uphase", np.zeros((0, 2)))
+        tt = rec.get("t", np.zeros(0))
+        r["u_w"] = float(up[:, 0].max() / vref) if len(up) else math.nan
+        r["u_a"] = float(up[:, 1].max() / vref) if len(up) else math.nan
+        over = np.flatnonzero(up.max(axis=1) > 1e-3 * vref) if len(up) else []
+        r["t_exceed"] = float(tt[over[0]]) if len(over) else None
+        # final state: pressure against the piecewise-linear profile, interface flatness
+        r["p_err"] = r["flat_w"] = r["flat_a"] = math.nan
+        if "final_x" in rec and len(rec["final_x"]):
+            x, pr, ph = rec["final_x"], rec["final_p"], rec["final_phase"]
+            l0 = r.get("l0", 0.005)
+            rw, ra = rho_w, rho_a
+            y = x[:, 1]
+            shape = np.where(ph == 0, rw * G * (h - y), -ra * G * (y - h))
+            if np.all(np.isfinite(pr)):
+                off = np.median(pr - shape)
+                r["p_err"] = float(np.abs(pr - shape - off).max() / (rw * G * h))
+            ncol = int(round(0.1 / l0))
+            yw, ya = np.sort(y[ph == 0]), np.sort(y[ph == 1])
+            if len(yw) >= ncol and len(ya) >= ncol and np.all(np.isfinite(y)):
+                r["flat_w"] = float(np.ptp(yw[-ncol:]) / l0)
+                r["flat_a"] = float(np.ptp(ya[:ncol]) / l0)
+        r["ok"] = (r["status"] == "completed" and max(r["u_w"], r["u_a"]) < 1e-3
+                   and r["p_err"] < 0.01 and max(r["flat_w"], r["flat_a"]) < 0.1)
+        runs.append(r)
+    path, rel = ctx.fig("two_layer.png")
+    p = plt()
+    fig, ax = p.subplots(1, 2, figsize=(11, 4), sharey=True)
+    for k, phase in enumerate(("water", "air")):
+        for r in runs:
+            rec = r["rec"]
+            if len(rec.get("uphase", [])):
+                ax[k].semilogy(rec["t"] * math.sqrt(G / h), np.maximum(rec["uphase"][:, k] / vref, 1e-16),
+                               label=f"{r['pd']}, {r['ig']}")
+        ax[k].axhline(1e-3, color="r", ls="--", lw=0.8)
+        ax[k].set(xlabel="t sqrt(g/h)", title=f"max |u| / sqrt(gh), {phase}")
+    ax[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    p.close(fig)
+    rows = [[r["pd"], r["ig"], status_line(r), fmt(r["u_w"]), fmt(r["u_a"]),
+             fmt(r["t_exceed"], ".4g") if r["t_exceed"] is not None else "never",
+             fmt_pct(r["p_err"], 2).lstrip("+"), fmt(r["flat_w"], ".2g"), fmt(r["flat_a"], ".2g"),
+             "pass" if r["ok"] else "FAIL", f"{r['wall_s']:.0f}"] for r in runs]
+    default = runs[0]
+    table = md_table(["pair_density", "interface_gradient", "run", "max\\|u\\| water / sqrt(gh)", "max\\|u\\| air / sqrt(gh)",
+           "t > 1e-3 (s)", "p error", "flat water (l0)", "flat air (l0)", "criteria", "wall s"], rows)
+    md = f"""Two-layer still water, `scenes/two_layer.toml`: closed 0.1 x 0.2 m box, water h = 0.1 m
+under air 0.1 m (rho_w = {rho_w:g}, rho_a = {rho_a:g} kg/m^3: density ratio {rho_w / rho_a:.0f}; both
+incompressible), l0 = h/20, dt = 1e-3 s, to
+t sqrt(g/h) = 20, serial.  The 2 x 2 table of `numerics.pair_density` (segment: density averaged
+along the pair's segment; arithmetic: the seed's Eq. 4 mean) and `numerics.interface_gradient`
+(same_phase: grad p / rho from same-phase neighbours at interface rows; pair: the pair-density
+form over all neighbours).  The default is segment + same_phase.  Pressure error: max over the
+fluid of \\|p - p_exact - c\\| / (rho_w g h) at the end, p_exact piecewise linear (slope rho_a g
+above the interface, rho_w g below), c the median offset (the closed box's gauge constant).
+Interface flatness: peak-to-peak height of the top water row and of the bottom air row, in l0.
+"t > 1e-3" is the first time max\\|u\\| (either phase) exceeds 1e-3 sqrt(gh).  Criteria (as in
+tests/test_two_phase.py): max\\|u\\| < 1e-3 sqrt(gh) in both phases, pressure error < 1 %,
+flatness < 0.1 l0.  The operator-level errors of the two pair densities are in
+[validation_density_jump.md](validation_density_jump.md).
+
+{table}
+
+![two-layer]({rel})
+"""
+    measured = "; ".join(f"{r['pd'][:3]}/{r['ig'][:4]}: {'pass' if r['ok'] else 'fail'}"
+                         + ("" if r["t_exceed"] is None else f" (>1e-3 at t={r['t_exceed']:.3g})")
+                         for r in runs)
+    return dict(criterion="default (segment, same_phase): max|u| < 1e-3 sqrt(gh), p err < 1 %, flat < 0.1 l0",
+                measured=measured, passed=bool(default["ok"]), ranks=1, wall_s=total_wall(runs), figure=rel,
+                runs=[run_info(r) for r in runs], section=md,
+                numbers={f"{r['pd']}/{r['ig']}": dict(u_w=r["u_w"], u_a=r["u_a"], t_exceed=r["t_exceed"],
+                                                      p_err=r["p_err"], flat_w=r["flat_w"], flat_a=r["flat_a"],
+                                                      ok=r["ok"], status=r["status"]) for r in runs})
+
+
+# ---------------------------------------------------------------------------------------
+# 6. piston
+PISTON_RES = {80: [], 40: [0.025, 0.05], 20: [0.05, 0.1]}   # n: [spacing, tube width]
+
+
+def _piston_overrides(n):
+    if n == 80:
+        return []
+    sp, w = PISTON_RES[n]
+    return [f"scene.spacing={sp}", f"wall.0.polygon=[[0,0],[{w},0],[{w},2.5],[0,2.5]]",
+            f"fluid.0.box=[[0,0],[{w},1.0]]", f"fluid.1.box=[[0,1.0],[{w},2.0]]"]
+
+
+def _piston_measure(t, p):
+    """(frequency Hz, mean p, amplitude decay factor per period, amplitudes) of the P_air
+    history: upward zero crossings of p - mean(p)."""
+    if len(t) < 10:
+        return math.nan, math.nan, math.nan, []
+    y = p - p.mean()
+    tc = zero_crossings(t, y, direction=+1)
+    f = 1.0 / np.diff(tc).mean() if len(tc) >= 3 else math.nan
+    amps = []
+    for a, b in zip(tc[:-1], tc[1:]):
+        m = (t >= a) & (t < b)
+        if np.any(m):
+            amps.append(float(np.ptp(p[m]) / 2))
+    decay = float(np.exp(np.mean(np.diff(np.log(amps))))) if len(amps) >= 2 else math.nan
+    return f, float(p.mean()), decay, amps
+
+
+def case_piston(ctx):
+    res = [20, 40] if ctx.quick else [80, 40, 20]
+    end = 1.2 if ctx.quick else 2.0
+    runs = []
+    for n in res:
+        for lin in ("current", "initial"):
+            for gamma in (1.4, 1.0):
+                r = ctx.run(f"piston_L{n}_{lin}_g{gamma}", "piston.toml",
+                            _piston_overrides(n) + [f"phase.air.gamma={gamma}", f"numerics.linearisation={lin}",
+                                                    f"time.end={end}", "output.fields_every=0"],
+                            ranks=1, measure=())
+                t, cols = r["probes"] if r["probes"] else (np.zeros(0), {})
+                pa = cols.get("P_air", np.zeros(0))
+                f, pm, decay, amps = _piston_measure(t, pa)
+                p0 = 101325.0 + pm
+                f_th = math.sqrt(gamma * p0 / (RHO_W * 1.0 * 1.0)) / (2 * math.pi) if np.isfinite(p0) else math.nan
+                r.update(n=n, lin=lin, gamma=gamma, f=f, f_th=f_th, err=f / f_th - 1, decay=decay, amps=amps,
+                         p0=p0, hist=(t, pa))
+                runs.append(r)
+    get = {(r["n"], r["lin"], r["gamma"]): r for r in runs}
+    rows, points = [], []
+    for n in res:
+        for lin in ("current", "initial"):
+            a, b = get[(n, lin, 1.4)], get[(n, lin, 1.0)]
+            ratio = a["f"] / b["f"]
+            for r in (a, b):
+                points.append(dict(n=n, lin=lin, gamma=r["gamma"], f=r["f"], f_th=r["f_th"], err=r["err"],
+                                   decay=r["decay"], wall_s=r["wall_s"], status=r["status"],
+                                   ratio_err=ratio / math.sqrt(1.4) - 1))
+                rows.append([f"L/{n}", lin, r["gamma"], status_line(r) if r["status"] != "completed" else "completed",
+                             fmt(r["f"], ".4f"), fmt(r["f_th"], ".4f"), fmt_pct(r["err"]),
+                             fmt_pct(ratio / math.sqrt(1.4) - 1) if r is a else "",
+                             fmt(r["decay"], ".3f"), f"{r['wall_s']:.0f}"])
+    n0 = res[0]
+    main = [get[(n0, "current", g)] for g in (1.4, 1.0)]
+    ratio_main = main[0]["f"] / main[1]["f"]
+    ok = (all(r["status"] == "completed" and abs(r["err"]) < 0.02 for r in main)
+          and abs(ratio_main / math.sqrt(1.4) - 1) < 0.02)
+    path, rel = ctx.fig("piston.png")
+    p = plt()
+    fig, ax = p.subplots(1, 3, figsize=(15, 4))
+    for lin, ls in (("current", "-"), ("initial", "--")):
+        r = get[(n0, lin, 1.4)]
+        t, pa = r["hist"]
+        ax[0].plot(t, pa, ls, label=f"L/{n0}, {lin}, gamma 1.4")
+    ax[0].set(xlabel="t (s)", ylabel="P_air gauge (Pa)", title="air pressure")
+    ax[0].legend(fontsize=8)
+    for lin, mk in (("current", "o"), ("initial", "s")):
+        for gamma, c in ((1.4, "C0"), (1.0, "C1")):
+            pts = [get[(n, lin, gamma)] for n in res]
+            ax[1].loglog([q["wall_s"] for q in pts], [max(abs(q["err"]), 1e-5) for q in pts], mk + "-", color=c,
+                         mfc="none" if lin == "initial" else c, label=f"{lin}, gamma {gamma}")
+            for q in pts:
+                ax[1].annotate(f"L/{q['n']}", (q["wall_s"], max(abs(q["err"]), 1e-5)), fontsize=7)
+            ax[2].plot([q["n"] for q in pts], [q["decay"] for q in pts], mk + "-", color=c,
+                       mfc="none" if lin == "initial" else c, label=f"{lin}, gamma {gamma}")
+    ax[1].set(xlabel="wall time (s)", ylabel="|f / f_theory - 1|", title="frequency error vs wall time")
+    ax[1].legend(fontsize=7)
+    ax[2].set(xlabel="L / l0", ylabel="amplitude ratio per period", title="amplitude decay")
+    ax[2].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    p.close(fig)
+    md = f"""Compressible piston, `scenes/piston.toml`: a 1 m water column on a closed 1 m column of
+compressible air in a tube two particles wide with free-slip walls, fixed dt = 5e-4 s, to
+t = {end} s (four periods), serial.  Theory omega^2 = gamma p0 / (rho_w L_w L_a), p0 the mean absolute
+air pressure of the run (p_atm + mean of P_air; 111135 Pa by design, f = 1.985 Hz for gamma
+1.4).  Frequency from the upward zero crossings of P_air - mean; amplitude ratio per period
+= geometric mean of successive half peak-to-peak amplitudes between crossings (1 = undamped).
+Spacings: L/80 (the scene, 0.0125 m, tube 0.025 m), L/40 (0.025 m, tube 0.05 m), L/20 (0.05 m,
+tube 0.1 m), each tube two particles wide.  `numerics.linearisation`: current (default: the
+compressible PPE linearised about rho^n, p^n) or initial (about rho_a0, p_a0, as in the seed).
+Criterion (scene as it is, current linearisation): frequency within 2 % for both gammas and the
+ratio f(1.4)/f(1.0) within 2 % of sqrt(1.4) = {math.sqrt(1.4):.4f}.
+
+{md_table(["l0", "linearisation", "gamma", "run", "f (Hz)", "f theory (Hz)", "error", "ratio vs sqrt(1.4)",
+           "amplitude ratio / period", "wall s"], rows)}
+
+![piston]({rel})
+"""
+    measured = (f"L/{n0}: f err {fmt_pct(main[0]['err'])} (1.4), {fmt_pct(main[1]['err'])} (1.0), "
+                f"ratio {fmt_pct(ratio_main / math.sqrt(1.4) - 1)}")
+    return dict(criterion="f within 2 % (gamma 1.4, 1.0), ratio within 2 % of sqrt(1.4)", measured=measured,
+                passed=bool(ok), ranks=1, wall_s=total_wall(runs), figure=rel, runs=[run_info(r) for r in runs],
+                section=md, numbers=dict(points=points))
+
+
+# ---------------------------------------------------------------------------------------
+# 7. connected tank
+F_BOUNDS = (5.91, 6.71)
+F_ADOPTED = 6.27
+
+
+def case_connected(ctx):
+    d = 0.18
+    ov = ["output.fields_every=0.05"] + (["scene.spacing=0.02", "time.dt=2e-3", "time.end=0.4"] if ctx.quick else [])
+    r = ctx.run("slosh_connected", "slosh_connected.toml", ov, ranks=2, measure=("umax",))
+    rest_end = 0.2 if ctx.quick else 1.0
+    rr = ctx.run("slosh_connected_rest", "slosh_connected.toml",
+                 ov[1:] + ["motion.type=none", f"time.end={rest_end}", "output.fields_every=0"], ranks=2,
+                 measure=("umax", "final"))
+    t, cols = r["probes"] if r["probes"] else (np.zeros(0), {})
+    f_dom, spec_txt = None, "not computed: the run did not reach t = 3.3 s"
+    if r["t_reached"] > 3.3:
+        cp = subprocess.run([PY, "-m", "cpmpar", "spectrum", r["out"], "--probe", "P_A1", "--after", "3.1"],
+                            cwd=ROOT, env=_clean_env(), capture_output=True, text=True, timeout=300)
+        spec_txt = (cp.stdout + cp.stderr).strip()
+        m = re.search(r"dominant frequency ([0-9.eE+-]+) Hz", spec_txt)
+        f_dom = float(m.group(1)) if m else None
+    # at rest
+    tr, cr = rr["probes"] if rr["probes"] else (np.zeros(0), {})
+    u_rest = float(rr["rec"]["umax"].max()) if len(rr["rec"].get("umax", [])) else math.nan
+    pocket = cr.get("P_A1", np.zeros(0))
+    p_pocket = float(np.abs(pocket).max()) if len(pocket) else math.nan
+    air_p = None
+    if "final_p" in rr["rec"] and len(rr["rec"]["final_p"]):
+        ap = rr["rec"]["final_p"][rr["rec"]["final_phase"] == 1]
+        air_p = (float(ap.min()), float(ap.max())) if len(ap) else None
+    rest_ok = (rr["status"] == "completed" and u_rest < 1e-2 * math.sqrt(G * d)
+               and p_pocket < 0.01 * RHO_W * G * d)
+    ok = r["status"] == "completed" and f_dom is not None and F_BOUNDS[0] <= f_dom <= F_BOUNDS[1]
+    path, rel = ctx.fig("slosh_connected.png")
+    p = plt()
+    fig, ax = p.subplots(2, 1, figsize=(10, 6), sharex=False)
+    for name in ("P_A1", "P_W1", "P_W3"):
+        if name in cols:
+            ax[0].plot(t, cols[name], lw=0.7, label=name)
+    if r["status"] != "completed":
+        ax[0].axvline(r["t_reached"], color="r", ls="--", label=f"run stopped ({r['status']})")
+    ax[0].set(xlabel="t (s)", ylabel="gauge pressure (Pa)", title="connected tank, roll 3 deg")
+    ax[0].legend(fontsize=8)
+    for name in ("P_A1", "P_W1", "P_W3"):
+        if name in cr:
+            ax[1].plot(tr, cr[name], lw=0.7, label=name)
+    ax[1].set(xlabel="t (s)", ylabel="gauge pressure (Pa)", title="at rest (motion.type = none)")
+    ax[1].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    p.close(fig)
+    umax_roll = float(r["rec"]["umax"].max()) if len(r["rec"].get("umax", [])) else math.nan
+    stats = []
+    for name in ("P_A1", "P_W1", "P_W3"):
+        if name in cols and len(t):
+            v = cols[name]
+            stats.append([name, f"{np.nanmin(v):.0f}", f"{np.nanmax(v):.0f}", f"{v[-1]:.0f}"])
+    md = f"""The seed's connected tank, `scenes/slosh_connected.toml` as it is (l0 = 0.01 m, dt = 1e-3 s,
+roll 3 deg at 3.6493 rad/s about (0.5, 0), 0.5 s ramp, to t = 4 s; the right tank holds a closed
+compressible air pocket), 2 ranks.  Criterion: the run completes, and the dominant frequency of
+P_A1 after t = 3.1 s (`python -m cpmpar spectrum OUT --probe P_A1 --after 3.1`) lies within Eq. 8's
+bounds {F_BOUNDS[0]}-{F_BOUNDS[1]} Hz (adopted {F_ADOPTED} Hz; the scene file's header has the
+derivation; the seed measured 6.120 Hz).
+
+Rolling run: {status_line(r)}; particles {r.get('counts')}; wall time {r['wall_s']:.0f} s;
+max\\|u\\| up to there {fmt(umax_roll)} m/s.  Spectrum: {spec_txt}.
+
+{md_table(["probe", "min (Pa)", "max (Pa)", "last (Pa)"], stats)}
+
+At rest (`--set motion.type=none`, to t = {rest_end} s, 2 ranks): {status_line(rr)}; wall time
+{rr['wall_s']:.0f} s; max\\|u\\| over the run {fmt(u_rest)} m/s = {fmt(u_rest / math.sqrt(G * d))} sqrt(g d);
+max \\|P_A1\\| (pocket, top wall) {fmt(p_pocket)} Pa; air particles' gauge pressure at the end
+{'%.3g .. %.3g Pa' % air_p if air_p else 'n/a'}.  Rest criteria (as tests/test_two_phase.py):
+max\\|u\\| < 1e-2 sqrt(g d) and \\|p_pocket\\| < 1 % of rho_w g d = {0.01 * RHO_W * G * d:.1f} Pa:
+{'pass' if rest_ok else 'FAIL'}.
+
+![connected tank]({rel})
+"""
+    measured = (f"rolling: {r['status']} at t = {r['t_reached']:.3g} s"
+                + (f", f(P_A1) = {f_dom:.3f} Hz" if f_dom else "")
+                + f"; at rest: max\\|u\\| {fmt(u_rest)} m/s, \\|P_A1\\| <= {fmt(p_pocket)} Pa")
+    return dict(criterion="completes; f(P_A1, t > 3.1 s) in 5.91-6.71 Hz", measured=measured, passed=bool(ok),
+                ranks=2, wall_s=r["wall_s"] + rr["wall_s"], figure=rel, runs=[run_info(r), run_info(rr)],
+                section=md, numbers=dict(t_reached=r["t_reached"], status=r["status"], error=r.get("error"),
+                                         f_dom=f_dom, umax_roll=umax_roll, rest_umax=u_rest,
+                                         rest_pocket_max=p_pocket, rest_ok=rest_ok))
+
+
+# ---------------------------------------------------------------------------------------
+# 8. accuracy against wall time (from the results of cases 2, 3 and 6; runs nothing)
+def case_accuracy(ctx, results):
+    cases = results.get("cases", {})
+    rows, series = [], []
+    ok = lambda c, key: c if c and key in c.get("numbers", {}) else None  # noqa: E731
+    sl = ok(cases.get("sloshing"), "points")
+    if sl:
+        pts = [q for q in sl["numbers"]["points"]]
+        rows += [["sloshing period", f"l0 = {q['l0']:.4g} (h/{0.5 / q['l0']:.0f})", 1, fmt_pct(q["err"]),
+                  f"{q['wall_s']:.0f}"] for q in pts]
+        series.append(("sloshing period (1 rank)", [(q["wall_s"], abs(q["err"]), f"h/{0.5 / q['l0']:.0f}") for q in pts
+                                                      if q["err"] is not None and np.isfinite(q["err"])]))
+    pi = ok(cases.get("piston"), "points")
+    if pi:
+        for lin in ("current", "initial"):
+            for gamma in (1.4, 1.0):
+                pts = [q for q in pi["numbers"]["points"] if q["lin"] == lin and q["gamma"] == gamma]
+                rows += [[f"piston frequency, {lin}, gamma {gamma}", f"L/{q['n']}", 1, fmt_pct(q["err"]),
+                          f"{q['wall_s']:.0f}"] for q in pts]
+                series.append((f"piston f, {lin}, gamma {gamma} (1 rank)",
+                               [(q["wall_s"], abs(q["err"]), f"L/{q['n']}") for q in pts
+                                if q["err"] is not None and np.isfinite(q["err"])]))
+    db = ok(cases.get("dambreak"), "max_abs_err")
+    if db:
+        nb = db["numbers"]
+        pts = []
+        for k, e in nb["max_abs_err"].items():
+            rows.append(["dam-break front, max \\|Z/Z_M&M - 1\\| over 1.5 < T < min(6, T_end)",
+                         f"{k} (to T = {nb['T_reached'][k]:.2f})", db["ranks"],
+                         fmt(100 * e, ".1f") + " %" if e is not None else "n/a", f"{nb['wall_s'][k]:.0f}"])
+            if e is not None:
+                pts.append((nb["wall_s"][k], e, k))
+        series.append((f"dam-break front ({db['ranks']} ranks)", pts))
+    if not rows:
+        return None
+    path, rel = ctx.fig("accuracy_wall_time.png")
+    p = plt()
+    fig, ax = p.subplots(figsize=(8, 5))
+    for label, pts in series:
+        if pts:
+            w, e, names = zip(*pts)
+            ax.loglog(w, np.maximum(e, 1e-5), "o-", label=label)
+            for a, b, c in pts:
+                ax.annotate(c, (a, max(b, 1e-5)), fontsize=7)
+    ax.set(xlabel="wall time of the run (s)", ylabel="|relative error|", title="accuracy against wall time")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    p.close(fig)
+    table = md_table(["quantity", "resolution", "ranks", "error", "wall s"], rows)
+    return dict(table=table, figure=rel)
+
+
+# ---------------------------------------------------------------------------------------
+CASES = [  # name, function, title (in order of cost: the cheapest first)
+    ("piston", case_piston, "6. Compressible piston"),
+    ("two_layer", case_two_layer, "5. Two-layer still water"),
+    ("sloshing", case_sloshing, "3. Sloshing free decay"),
+    ("still_water", case_still_water, "1. Still water, l0 = H/50"),
+    ("connected", case_connected, "7. Connected tank with an air pocket"),
+    ("spheric10", case_spheric10, "4. SPHERIC Test 10"),
+    ("dambreak", case_dambreak, "2. Dam break (Martin & Moyce)"),
+]
+DOC_ORDER = ["still_water", "dambreak", "sloshing", "spheric10", "two_layer", "piston", "connected"]
+TITLES = {n: t for n, _, t in CASES}
+
+
+def _jsonable(o):
+    if isinstance(o, dict):
+        return {str(k): _jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, (np.floating, float)):
+        return None if not np.isfinite(o) else float(o)
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, np.bool_):
+        return bool(o)
+    if isinstance(o, np.ndarray):
+        return _jsonable(o.tolist())
+    return o
+
+
+def write_doc(ctx, results):
+    cases = results.get("cases", {})
+    lines = ["# Validation", "",
+             "Generated by `validation/run_validation.py` (`make validate`) from "
+             "`validation/results.json`; do not edit by hand.", "",
+             "Every number below was measured by the run named next to it on the machine in the table;",
+             "the machine is a shared 2-core node, so wall times include contention from other jobs (the",
+             "1-min load average at the start and end of each run is in results.json).  A case that failed is",
+             "reported as measured, with the time its run reached and the error.", "",
+             "## Summary", "",
+             f"Machine: {results.get('machine', '?')}, shared with other jobs.", ""]
+    rows = []
+    for name in DOC_ORDER:
+        c = cases.get(name)
+        if not c:
+            rows.append([TITLES[name], "", "not run", "-", "-", "-", "-"])
+            continue
+        rows.append([f"[{TITLES[name]}](#{_anchor(TITLES[name])})", c["criterion"], c["measured"],
+                     "**pass**" if c["passed"] else "**FAIL**", f"{c['wall_s'] / 60:.1f} min", c["ranks"],
+                     c.get("machine", "")])
+    lines += [md_table(["case", "criterion", "measured", "result", "wall time", "ranks", "machine"], rows), ""]
+    lines += ["Solver source of each case: " + "; ".join(
+        f"{n}: commit {cases[n]['source']['commit']}"
+        + (f" + uncommitted changes to {', '.join(cases[n]['source']['modified'])} (diff {cases[n]['source']['diff_sha']})"
+           if cases[n]["source"]["modified"] else "")
+        + f", run {cases[n]['date'][:16]}"
+        for n in DOC_ORDER if n in cases) + ".", ""]
+    lines += ["## Reproduce", "",
+              "```",
+              "make validate                                                  # all cases, in order of cost",
+              ".venv/bin/python validation/run_validation.py --only sloshing   # some cases (merged into results.json)",
+              ".venv/bin/python validation/run_validation.py --list            # the case names",
+              ".venv/bin/python validation/run_validation.py --quick           # coarse smoke test -> validate_out/quick/",
+              ".venv/bin/python validation/run_validation.py --docs-only       # rebuild this page from results.json",
+              "```", "",
+              "Each run is a separate process (`validation/worker.py`, through `cpmpar.simulation.Simulation`,",
+              "serial or under `mpirun -n 2`); its outputs (probes.h5, summary.json, log.txt, worker.json with",
+              "the status and error) are in `validate_out/validation/<run>/`.", ""]
+    for name in DOC_ORDER:
+        lines += [f"## {TITLES[name]}", ""]
+        c = cases.get(name)
+        lines += [c["section"] if c else "Not run in this validation (run it with "
+                  f"`validation/run_validation.py --only {name}`).", ""]
+    lines += ["## Accuracy against wall time", ""]
+    acc = results.get("accuracy")
+    if acc:
+        lines += ["Error of each measured quantity against the wall time of the run that produced it (from the",
+                  "cases above; the sloshing and piston runs serial, the dam break on 2 ranks; wall time",
+                  "includes start-up and the contention of the shared machine).", "",
+                  acc["table"], "", f"![accuracy against wall time]({acc['figure']})", ""]
+    else:
+        lines += ["Not available: the sloshing, piston and dam-break cases have not been run.", ""]
+    with open(ctx.doc, "w") as fh:
+        fh.write("\n".join(lines))
+
+
+def save_case(ctx, name, case):
+    """Merge one case into results.json (re-read under a lock, so two invocations running
+    different cases at the same time keep each other's results) and rebuild the document."""
+    import fcntl
+    with open(os.path.join(os.path.dirname(ctx.out), "results.lock"), "w") as lk:
+        fcntl.flock(lk, fcntl.LOCK_EX)
+        results = {"cases": {}}
+        if os.path.exists(ctx.results):
+            with open(ctx.results) as fh:
+                results = json.load(fh)
+        results.setdefault("cases", {})[name] = case
+        acc = case_accuracy(ctx, results)
+        if acc:
+            results["accuracy"] = acc
+        results["machine"] = machine()
+        with open(ctx.results + ".tmp", "w") as fh:
+            json.dump(_jsonable(results), fh, indent=1)
+        os.replace(ctx.results + ".tmp", ctx.results)
+        write_doc(ctx, results)
+    return results
+
+
+def _anchor(title):
+    a = re.sub(r"[^a-z0-9 -]", "", title.lower()).replace(" ", "-")
+    return a
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--only", nargs="+", metavar="CASE", help="run only these cases")
+    ap.add_argument("--quick", action="store_true", help="coarse smoke test into validate_out/quick/")
+    ap.add_argument("--docs-only", action="store_true", help="rebuild the document from results.json")
+    ap.add_argument("--list", action="store_true")
+    ap.add_argument("--stop-after", type=float, default=None, metavar="MIN",
+                    help="start no new case after this many minutes")
+    args = ap.parse_args(argv)
+    names = [n for n, _, _ in CASES]
+    if args.list:
+        print("\n".join(f"{n:12s} {TITLES[n]}" for n in names))
+        return 0
+    ctx = Ctx(args.quick)
+    results = {"cases": {}}
+    if os.path.exists(ctx.results):
+        with open(ctx.results) as fh:
+            results = json.load(fh)
+    todo = [] if args.docs_only else (args.only or names)
+    bad = [n for n in todo if n not in names]
+    if bad:
+        ap.error(f"unknown case(s) {bad}; known: {names}")
+    t_start = time.perf_counter()
+    for name, fn, title in CASES:
+        if name not in todo:
+            continue
+        if args.stop_after is not None and time.perf_counter() - t_start > 60 * args.stop_after:
+            print(f"{name}: not started (--stop-after {args.stop_after} min reached)", flush=True)
+            continue
+        print(f"== {title}", flush=True)
+        src = source_state()
+        t0 = time.perf_counter()
+        try:
+            c = fn(ctx)
+        except Exception as exc:   # noqa: BLE001 - a bug of the script: record it, go on
+            import traceback
+            tb = traceback.format_exc()
+            print(tb, flush=True)
+            c = dict(criterion="", measured=f"validation script error: {type(exc).__name__}: {exc}",
+                     passed=False, ranks="-", wall_s=time.perf_counter() - t0, figure=None, runs=[],
+                     section=f"The validation script failed in this case:\n\n```\n{tb[-2000:]}\n```\n",
+                     numbers={})
+        c.update(machine=machine(), source=src, date=_dt.datetime.now(_dt.timezone.utc).isoformat(),
+                 case_wall_s=time.perf_counter() - t0, quick=args.quick)
+        print(f"   {name}: {'pass' if c['passed'] else 'FAIL'}: {c['measured']}", flush=True)
+        results = save_case(ctx, name, _jsonable(c))
+    if args.docs_only:
+        acc = case_accuracy(ctx, results)
+        if acc:
+            results["accuracy"] = acc
+        write_doc(ctx, results)
+    print(f"results: {ctx.results}\ndocument: {ctx.doc}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
