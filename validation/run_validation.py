@@ -49,8 +49,9 @@ sys.path.insert(0, ROOT)
 # ---------------------------------------------------------------------------------------
 # context: where things go, the machine, running one scene
 class Ctx:
-    def __init__(self, quick, out_root=None):
+    def __init__(self, quick, out_root=None, reuse=False):
         self.quick = quick
+        self.reuse = reuse
         if quick:
             base = os.path.join(ROOT, "validate_out", "quick")
             self.out = os.path.join(base, "runs")
@@ -77,12 +78,15 @@ class Ctx:
         (``rec``) and the probes (``probes``: (t, {name: values}) or None)."""
         out = os.path.join(self.out, label)
         os.makedirs(out, exist_ok=True)
+        spec = {"scene": os.path.join(SCENES, scene), "overrides": list(overrides), "out": out,
+                "measure": list(measure), "every": every}
+        if self.reuse and self._same_spec(out, spec):
+            print(f"  reuse {label} (--reuse: the outputs of the same spec are kept)", flush=True)
+            return self._collect(label, scene, overrides, ranks, out, 0, "", None, None)
         for f in ("worker.json", "worker.npz", "summary.json", "probes.h5", "probes.csv",
                   "fields.h5", "fields.xdmf", "checkpoint.h5", "checkpoint.prev.h5"):
             if os.path.exists(os.path.join(out, f)):
                 os.remove(os.path.join(out, f))
-        spec = {"scene": os.path.join(SCENES, scene), "overrides": list(overrides), "out": out,
-                "measure": list(measure), "every": every}
         spec_path = os.path.join(out, "spec.json")
         with open(spec_path, "w") as fh:
             json.dump(spec, fh, indent=1)
@@ -107,6 +111,19 @@ class Ctx:
         with open(os.path.join(out, "worker.log")) as fh:
             tail = fh.read()[-4000:]
         wall = time.perf_counter() - t0
+        return self._collect(label, scene, overrides, ranks, out, rc, tail, wall, [load0, os.getloadavg()[0]])
+
+    @staticmethod
+    def _same_spec(out, spec):
+        try:
+            with open(os.path.join(out, "spec.json")) as fh:
+                old = json.load(fh)
+            return old == spec and os.path.exists(os.path.join(out, "worker.json"))
+        except (OSError, ValueError):
+            return False
+
+    def _collect(self, label, scene, overrides, ranks, out, rc, tail, wall, load):
+        """The record of a finished run from its output folder."""
         res = {"label": label, "scene": scene, "overrides": list(overrides), "ranks": ranks,
                "status": "no result", "error": None, "t_reached": 0.0, "steps": 0}
         wj = os.path.join(out, "worker.json")
@@ -118,8 +135,12 @@ class Ctx:
             res["error"] = res.get("error") or f"worker exit {rc}: {tail[-1500:]}"
             if res["status"] == "completed":
                 res["status"] = f"worker exit {rc}"
-        res["process_wall_s"] = wall
-        res["load_avg"] = [load0, os.getloadavg()[0]]
+        if wall is not None:
+            res["process_wall_s"] = wall
+            res["load_avg"] = load
+        elif os.path.exists(os.path.join(out, "run.json")):
+            with open(os.path.join(out, "run.json")) as fh:
+                res.update(json.load(fh))
         res.setdefault("wall_s", wall)
         res["rec"] = {}
         if os.path.exists(os.path.join(out, "worker.npz")):
@@ -131,11 +152,35 @@ class Ctx:
             res["probes"] = read_probes(out)
         except Exception:   # noqa: BLE001 - no probes written (failed at start-up)
             pass
+        _drop_tiny_last_step(res)
         res["out"] = out
+        if wall is not None:
+            with open(os.path.join(out, "run.json"), "w") as fh:
+                json.dump({"process_wall_s": wall, "load_avg": load}, fh)
         print(f"    -> {res['status']}, t = {res['t_reached']:.4g} s, {res['steps']} steps, "
               f"{res['wall_s']:.1f} s" + (f"; {res['error'][:300]}" if res.get("error") else ""),
               flush=True)
         return res
+
+
+def _drop_tiny_last_step(res):
+    """A run made before the worker's end-time adjustment may end with a step of ~1e-13 s
+    (see FINDINGS): drop that step's probe row and per-step record, and say so."""
+    def tiny(t):
+        return len(t) >= 3 and (t[-1] - t[-2]) < 1e-6 * (t[-2] - t[-3])
+    rec = res["rec"]
+    if "t" in rec and tiny(rec["t"]):
+        res["tiny_last_step_dropped"] = float(rec["t"][-1] - rec["t"][-2])
+        if "umax" in rec and len(rec["umax"]):
+            res["tiny_last_step_umax"] = float(rec["umax"][-1])
+        n = len(rec["t"])
+        for k in ("t", "umax", "uphase"):
+            if k in rec and len(rec[k]) == n:
+                rec[k] = rec[k][:-1]
+    if res["probes"] and tiny(res["probes"][0]):
+        t, cols = res["probes"]
+        res["tiny_last_step_dropped"] = float(t[-1] - t[-2])
+        res["probes"] = (t[:-1], {k: v[:-1] for k, v in cols.items()})
 
 
 def _clean_env():
@@ -152,7 +197,8 @@ def _clean_env():
 def run_info(r):
     """The JSON-able part of a run record."""
     keys = ("label", "scene", "overrides", "ranks", "status", "error", "t_reached", "end",
-            "steps", "wall_s", "l0", "counts", "ksp_its_mean", "load_avg")
+            "steps", "wall_s", "l0", "counts", "ksp_its_mean", "load_avg", "end_adjusted",
+            "tiny_last_step_dropped", "tiny_last_step_umax")
     return {k: r.get(k) for k in keys if k in r}
 
 
@@ -231,7 +277,12 @@ def md_table(head, rows):
 
 def status_line(r):
     if r["status"] == "completed":
-        return f"completed to t = {r['t_reached']:.4g} s ({r['steps']} steps)"
+        tiny = r.get("tiny_last_step_dropped")
+        return (f"completed to t = {r['t_reached']:.4g} s ({r['steps']} steps"
+                + (f"; the last, of {tiny:.2g} s, is left out of the measurements: see "
+                   "'Solver issues'" + (f"; in it max\\|u\\| jumped to {r['tiny_last_step_umax']:.3g} m/s"
+                                        if r.get("tiny_last_step_umax") is not None else "")
+                   if tiny else "") + ")")
     return (f"**{r['status']}** at t = {r['t_reached']:.4g} s of {r.get('end', '?')} s "
             f"after {r['steps']} steps: `{(r.get('error') or '').splitlines()[0][:300] if r.get('error') else ''}`")
 
@@ -321,7 +372,7 @@ def _front_errors(r):
 def case_dambreak(ctx):
     fac = math.sqrt(2 * G / A_DB)
     res_list = [10, 20] if ctx.quick else [10, 20, 40]
-    end_full = 0.12 if ctx.quick else 0.45            # T = 6.3
+    end_full = 0.16 if ctx.quick else 0.45            # T = 2.2 (quick), 6.3
     runs, notes = [], []
     for n in res_list:
         sp = A_DB / n
@@ -727,6 +778,12 @@ ratio f(1.4)/f(1.0) within 2 % of sqrt(1.4) = {math.sqrt(1.4):.4f}.
 
 ![piston]({rel})
 """
+    same1 = all(abs(get[(n, "current", 1.0)]["f"] / get[(n, "initial", 1.0)]["f"] - 1) < 1e-6 for n in res)
+    if same1:
+        md = md.replace("\n![piston]", "For gamma = 1 the two linearisations give the same frequencies (to 1e-6 relative): for an\n"
+                        "isothermal gas rho/p is constant, so the linearisation about the current and about the\n"
+                        "initial state is the same equation.  The strong damping of 'initial' is a gamma = 1.4 effect.\n"
+                        "Wall times vary by up to 3x between runs of the same size: the machine was shared.\n\n![piston]")
     measured = (f"L/{n0}: f err {fmt_pct(main[0]['err'])} (1.4), {fmt_pct(main[1]['err'])} (1.0), "
                 f"ratio {fmt_pct(ratio_main / math.sqrt(1.4) - 1)}")
     return dict(criterion="f within 2 % (gamma 1.4, 1.0), ratio within 2 % of sqrt(1.4)", measured=measured,
@@ -891,6 +948,35 @@ DOC_ORDER = ["still_water", "dambreak", "sloshing", "spheric10", "two_layer", "p
 TITLES = {n: t for n, _, t in CASES}
 
 
+# Solver problems met while building and running this suite (2026-12-13, commits 8a4d875 to
+# 504e874); the worker works around the first two, so that the cases measure the method.
+FINDINGS = """\
+* **A fixed-dt run ends with a step of ~1e-13 s.**  `Simulation` steps while `t < end`; after
+  2020 steps of 1e-3 s the accumulated t is 2.0199999999999, so it takes one more step of
+  dt = end - t = 1.1e-13 s (cpmpar/simulation.py, `choose_dt` shortens the last step to the
+  remainder however small).  That step's pressure solve (sources ~ 1/dt) throws the particles
+  about: in `two_layer.toml` (segment, same_phase) max\\|u\\| went from 1.6e-4 m/s to 7.4e4 m/s
+  in the last step (arithmetic, same_phase: to 3.1e6 m/s).  The piston runs (end 2.0 s, dt 5e-4 s)
+  also ended with 4001 steps; their P_air history shows no jump in that step.  Workaround in
+  `validation/worker.py`: for a fixed-dt scene whose end is a whole number of steps, the end is
+  set a millionth of a step earlier, so the run stops after the last whole step.
+  Reproduce: `python -m cpmpar run scenes/two_layer.toml --out /tmp/tl` and compare the last two
+  rows of probes.csv (times 2.02 and 2.02) and the velocities of the last snapshot.
+* **The checkpoint write can hang on 2 ranks.**  `write_checkpoint` creates the `meta_json`
+  dataset collectively (MPI-IO) with the length of each rank's own JSON, and the meta holds
+  per-rank values (`wall_s`, `io_s`, `timers` from `Simulation.write_checkpoint`), so the ranks
+  can create it with different shapes; both ranks then wait in different HDF5 barriers (gdb:
+  `H5F__dest -> MPI_File_set_size` on one, `H5AC__run_sync_point -> MPI_Barrier` on the
+  other).  Seen at the final checkpoint of `slosh_connected.toml --set motion.type=none` at
+  l0 = 0.02 and of a 2-rank dam break at a/20; the plain CLI hangs the same way:
+  `mpirun -n 2 python -m mpi4py -m cpmpar run scenes/slosh_connected.toml --set motion.type=none
+  --set scene.spacing=0.02 --set time.dt=2e-3 --set time.end=0.2 --set output.fields_every=0`
+  never exits (checkpoint.h5.tmp left behind).  It depends on the digits of the timers, so it
+  is intermittent.  Workaround in `validation/worker.py`: the validation runs write no
+  checkpoints (they are never restarted).
+"""
+
+
 def _jsonable(o):
     if isinstance(o, dict):
         return {str(k): _jsonable(v) for k, v in o.items()}
@@ -950,6 +1036,7 @@ def write_doc(ctx, results):
         c = cases.get(name)
         lines += [c["section"] if c else "Not run in this validation (run it with "
                   f"`validation/run_validation.py --only {name}`).", ""]
+    lines += ["## Solver issues found while validating", "", FINDINGS, ""]
     lines += ["## Accuracy against wall time", ""]
     acc = results.get("accuracy")
     if acc:
@@ -996,6 +1083,9 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="coarse smoke test into validate_out/quick/")
     ap.add_argument("--docs-only", action="store_true", help="rebuild the document from results.json")
     ap.add_argument("--list", action="store_true")
+    ap.add_argument("--reuse", action="store_true",
+                    help="do not rerun a run whose output folder holds a finished run of the same spec "
+                         "(re-analyse only)")
     ap.add_argument("--stop-after", type=float, default=None, metavar="MIN",
                     help="start no new case after this many minutes")
     args = ap.parse_args(argv)
@@ -1003,7 +1093,7 @@ def main(argv=None):
     if args.list:
         print("\n".join(f"{n:12s} {TITLES[n]}" for n in names))
         return 0
-    ctx = Ctx(args.quick)
+    ctx = Ctx(args.quick, reuse=args.reuse)
     results = {"cases": {}}
     if os.path.exists(ctx.results):
         with open(ctx.results) as fh:
@@ -1021,6 +1111,10 @@ def main(argv=None):
             continue
         print(f"== {title}", flush=True)
         src = source_state()
+        old = {}
+        if args.reuse and os.path.exists(ctx.results):
+            with open(ctx.results) as fh:
+                old = json.load(fh).get("cases", {}).get(name, {})
         t0 = time.perf_counter()
         try:
             c = fn(ctx)
@@ -1034,6 +1128,8 @@ def main(argv=None):
                      numbers={})
         c.update(machine=machine(), source=src, date=_dt.datetime.now(_dt.timezone.utc).isoformat(),
                  case_wall_s=time.perf_counter() - t0, quick=args.quick)
+        if old.get("source") and args.reuse:      # re-analysed: the runs are the old ones
+            c.update(source=old["source"], date=old["date"], reanalysed=c["date"])
         print(f"   {name}: {'pass' if c['passed'] else 'FAIL'}: {c['measured']}", flush=True)
         results = save_case(ctx, name, _jsonable(c))
     if args.docs_only:

@@ -87,6 +87,18 @@ def main(spec_path):
     try:
         env.petsc()
         sc = scene_mod.load(spec["scene"], overrides=spec.get("overrides", []))
+        if sc.time.dt and not spec.get("tiny_last_step", False):
+            # Simulation ends a fixed-dt run whose t falls short of the end time by round-off
+            # (2020 steps of 1e-3 s give 2.0199999999999 < 2.02) with one more step of
+            # dt ~ 1e-13 s, whose pressure solve (sources ~ 1/dt) throws the particles about
+            # (two_layer.toml: max|u| 1.6e-4 -> 7.4e4 m/s in that step).  End the run a
+            # millionth of a step early instead, so it stops after the last whole step.
+            n = sc.time.end / sc.time.dt
+            if abs(n - round(n)) < 1e-6:
+                end = (round(n) - 1e-6) * sc.time.dt
+                sc = scene_mod.load(spec["scene"], overrides=list(spec.get("overrides", []))
+                                    + [f"time.end={end!r}"])
+                res["end_adjusted"] = end
         res["l0"] = sc.l0
         res["end"] = sc.time.end
         n_ph = len(sc.phases)
