@@ -283,7 +283,9 @@ def status_line(r):
                    "'Solver issues'" + (f"; in it max\\|u\\| jumped to {r['tiny_last_step_umax']:.3g} m/s"
                                         if r.get("tiny_last_step_umax") is not None else "")
                    if tiny else "") + ")")
-    return (f"**{r['status']}** at t = {r['t_reached']:.4g} s of {r.get('end', '?')} s "
+    end = r.get("end")
+    end = f"{end:.4g}" if isinstance(end, (int, float)) else "?"
+    return (f"**{r['status']}** at t = {r['t_reached']:.4g} s of {end} s "
             f"after {r['steps']} steps: `{(r.get('error') or '').splitlines()[0][:300] if r.get('error') else ''}`")
 
 
@@ -381,13 +383,16 @@ def case_dambreak(ctx):
             # estimate the cost first: 20 steps at a/40, and the step count of a/20 doubled
             # (the automatic step is cfl l0 / max|u|)
             pre = ctx.run("dambreak_a40_estimate", "dambreak.toml",
-                          [f"scene.spacing={sp}", "time.end=0.0025", "output.fields_every=0"],
-                          ranks=DB_RANKS, measure=())
+                          [f"scene.spacing={sp}", "time.end=0.005", "output.fields_every=0"],
+                          ranks=DB_RANKS, measure=("step_wall",))
             prev = ([q for q in runs if q["steps"] > 0] or runs)[-1]
-            per_step = pre["wall_s"] / max(pre["steps"], 1)
+            sw = pre["rec"].get("step_wall", np.zeros(0))
+            # the first steps load the numba cache and set PETSc up: the median of the rest
+            per_step = float(np.median(sw[3:])) if len(sw) > 5 else pre["wall_s"] / max(pre["steps"], 1)
             est = per_step * (n / prev["n"]) * prev["steps"] * end / max(prev["t_reached"], 1e-9)
-            notes.append(f"Estimate before the a/40 run: {pre['steps']} steps took {pre['wall_s']:.1f} s "
-                         f"(with start-up) on {DB_RANKS} ranks; with {n // prev['n']}x the a/{prev['n']} step count "
+            notes.append(f"Estimate before the a/40 run: {pre['steps']} steps on {DB_RANKS} ranks, median "
+                         f"{per_step:.3f} s per step (after the first 3); with {n // prev['n']}x the "
+                         f"a/{prev['n']} step count "
                          f"({prev['steps']} steps to t = {prev['t_reached']:.3g} s) the run to T = 6.3 "
                          f"would take about {est / 60:.0f} min.")
             if est > DB_LIMIT_S:
@@ -633,7 +638,7 @@ def case_two_layer(ctx):
     p.close(fig)
     rows = [[r["pd"], r["ig"], status_line(r), fmt(r["u_w"]), fmt(r["u_a"]),
              fmt(r["t_exceed"], ".4g") if r["t_exceed"] is not None else "never",
-             fmt_pct(r["p_err"], 2).lstrip("+"), fmt(r["flat_w"], ".2g"), fmt(r["flat_a"], ".2g"),
+             fmt(100 * r["p_err"], ".2g") + " %", fmt(r["flat_w"], ".2g"), fmt(r["flat_a"], ".2g"),
              "pass" if r["ok"] else "FAIL", f"{r['wall_s']:.0f}"] for r in runs]
     default = runs[0]
     table = md_table(["pair_density", "interface_gradient", "run", "max\\|u\\| water / sqrt(gh)", "max\\|u\\| air / sqrt(gh)",
@@ -648,7 +653,8 @@ form over all neighbours).  The default is segment + same_phase.  Pressure error
 fluid of \\|p - p_exact - c\\| / (rho_w g h) at the end, p_exact piecewise linear (slope rho_a g
 above the interface, rho_w g below), c the median offset (the closed box's gauge constant).
 Interface flatness: peak-to-peak height of the top water row and of the bottom air row, in l0.
-"t > 1e-3" is the first time max\\|u\\| (either phase) exceeds 1e-3 sqrt(gh).  Criteria (as in
+"t > 1e-3" is the first time max\\|u\\| (either phase) exceeds 1e-3 sqrt(gh).  For a run that
+failed, the pressure error and the flatness are those of the last state before the failure.  Criteria (as in
 tests/test_two_phase.py): max\\|u\\| < 1e-3 sqrt(gh) in both phases, pressure error < 1 %,
 flatness < 0.1 l0.  The operator-level errors of the two pair densities are in
 [validation_density_jump.md](validation_density_jump.md).

@@ -79,7 +79,7 @@ def main(spec_path):
     measure = set(spec.get("measure", ()))
     every = float(spec.get("every", 0.0) or 0.0)
     t_wall0 = time.perf_counter()
-    rec = {"t": [], "umax": [], "uphase": [], "t_front": [], "front": []}
+    rec = {"t": [], "umax": [], "uphase": [], "t_front": [], "front": [], "step_wall": []}
     res = {"status": "starting", "error": None, "t_reached": 0.0, "steps": 0,
            "ranks": comm.size, "spec": spec}
     final = None
@@ -115,7 +115,9 @@ def main(spec_path):
         nxt = [0.0]
 
         def step(t, dt, want_probes=True):
+            w0 = time.perf_counter()
             info = raw_step(t, dt, want_probes)
+            rec["step_wall"].append(time.perf_counter() - w0)
             tn = t + dt
             res["t_reached"] = tn
             res["steps"] += 1
