@@ -336,7 +336,11 @@ class Stepper:
             K, b = ppe.compressible_terms(rho_star, rho_r, p_r, self.ph_gamma[pidx], dt, sc.physics.p_atm)
             fl_K[comp_F] = K
             fl_b[comp_F] = b
-        p_surf = free_surface.surface_pressure(rho_F, normal_out, self.g, self.l0, num.surface_offset)
+        g_eff = self.g
+        if self.motion.moving and len(F):
+            # in an accelerating tank the surface row's half-cell head is rho (g - a).n l0/2
+            g_eff = self.g - self.motion.kinematics(x[F], tn1, mst)[1]
+        p_surf = free_surface.surface_pressure(rho_F, normal_out, g_eff, self.l0, num.surface_offset)
         T.lap("density")
 
         # 7. assemble --------------------------------------------------------------------
@@ -427,7 +431,11 @@ class Stepper:
         acc = float(np.sqrt((grad * grad).sum(axis=1)).max()) if len(F) else 0.0
         x_new = x_n + dt * u_new
         if num.shifting and len(F):
-            speed = np.sqrt((u_new * u_new).sum(axis=1))
+            # the distance travelled relative to the tank (Galilean invariant)
+            u_rel = u_new
+            if self.motion.moving:
+                u_rel = u_new - self.motion.kinematics(x_new, tn1, mst)[0]
+            speed = np.sqrt((u_rel * u_rel).sum(axis=1))
             dx = shifting.displacement(st, x, self.r_n, self.n0_w, self.l0, num.shift_coef,
                                        speed, dt, surface, normal_out, floor=num.shift_floor)
             x_new = x_new + dx

@@ -20,8 +20,8 @@ Test 10 rolling tank on 2 ranks through the CLI (one excitation period at h/10),
 independence of a 50-step dam break, a tank in a uniformly accelerated frame
 (hydrostatic.toml with a tabulated sway), the Galilean invariance of a uniformly moving
 tank, and one driver script end to end.  Full-length and fine-spacing runs belong to the
-validation suite.  Two xfail(strict) tests document known solver defects (their reasons
-name them); they turn into failures when the defect is fixed, so the marker is removed.
+validation suite.  One xfail(strict) test documents a known solver defect (its reason
+names it); it turns into a failure when the defect is fixed, so the marker is removed.
 """
 import contextlib
 import math
@@ -489,10 +489,9 @@ def test_dambreak_50_steps_rank_independent(comm):
 # 7. moving tanks: uniformly accelerated frame, Galilean invariance
 T1_STILL = 2 * math.pi / math.sqrt(G * (math.pi / 0.2) * math.tanh(math.pi))   # 0.5071 s
 NO_SHIFT = "numerics.shifting=false"
-SHIFT_BUG = ("particle shifting scales with the inertial speed |u| (stepper.py step 9: "
-             "speed = |u_new|), not the speed relative to the tank, so a moving tank's water "
-             "is shifted and stirred; reproduce: this test, or tests/test_flow_single_phase.py"
-             "::test_moving_tank_horizontal_acceleration with numerics.shifting on")
+SHIFT_BUG = ("shifting is off in the pressure checks of accelerated tanks, to isolate the "
+             "wall and surface conditions; it used to scale with the inertial speed |u| "
+             "(now with the speed relative to the tank, see test_moving_tank_galilean)")
 
 
 @pytest.mark.timeout(240)
@@ -559,10 +558,11 @@ def test_moving_tank_vertical_acceleration(accelerated_up):
     """Tank accelerated upwards (a0 = g/2 ramped over 0.2 s, then held to 0.4 s): an
     incompressible fluid moving rigidly with the tank has, at every instant, the hydrostatic
     pressure of the effective gravity, p = rho (g + a(t)) (H - y), with no sloshing (the
-    surface stays flat).  Bound: within 3 % at both probes at every step.  Measured: 1.43 %
-    (P_mid; -20 Pa at a0), because the free-surface pressure rho (l0/2)(-g.n) uses g and
-    not g - a_tank, a deficit of rho a l0/2 = 24.5 Pa (a l0/((g + a) H) = 1.7 % at P_mid);
-    the tight bound is test_moving_tank_vertical_acceleration_tight (xfail).  A wall
+    surface stays flat).  Bound: within 3 % at both probes at every step.  Measured: 0.83 %
+    (P_mid, +12 Pa in the steady phase; P_bottom 0.50 %).  Before the free-surface pressure
+    rho (l0/2)(-(g - a_tank).n) took the tank acceleration it was 1.43 % (a deficit of
+    rho a l0/2 = 24.5 Pa); the tight bound is test_moving_tank_vertical_acceleration_tight
+    (xfail).  A wall
     condition without the tank acceleration would be 33 % off; the shifting bug gives 25 %."""
     err, e_mid, e_bot = accelerated_up
     report(f"accelerated tank y: max |err| P_mid {np.abs(e_mid).max():.3g}, "
@@ -570,19 +570,18 @@ def test_moving_tank_vertical_acceleration(accelerated_up):
     assert err < 0.03, f"pressure off rho (g + a)(H - y) by {err:.3g}"
 
 
-@pytest.mark.xfail(strict=True, reason="free_surface.surface_pressure uses gravity, not gravity "
-                   "minus the tank acceleration (stepper.py step 6: "
-                   "surface_pressure(..., self.g, ...))")
+@pytest.mark.xfail(strict=True, reason="a steady +0.8 % bias of P_mid under a steady upward "
+                   "acceleration g/2 remains after the surface pressure took g - a_tank "
+                   "(1.43 % before); cause not found yet")
 @pytest.mark.timeout(120)
 def test_moving_tank_vertical_acceleration_tight(accelerated_up):
     """The same run at the still-water accuracy: within 0.5 % of rho (g + a(t)) (H - y) at
     every step (still water holds 1e-4; the half-spacing surface pressure must use the
-    effective gravity g - a_tank).  Measured 1.43 %."""
+    effective gravity g - a_tank).  Measured 0.83 % (1.43 % before that fix)."""
     err, _, _ = accelerated_up
     assert err < 0.005, f"pressure off rho (g + a)(H - y) by {err:.3g}"
 
 
-@pytest.mark.xfail(strict=True, reason=SHIFT_BUG)
 @pytest.mark.timeout(120)
 def test_moving_tank_galilean(tmp_path):
     """Galilean invariance with the default numerics: the still-water tank is ramped up to
@@ -590,7 +589,8 @@ def test_moving_tank_galilean(tmp_path):
     0.5 s.  The water must move rigidly with the tank: relative speed below
     1e-3 sqrt(gH) at every step (the still-water bound) and, once the tank moves uniformly,
     P_mid within 1 % of rho g H/2.  Measured with shifting off: 5.3e-4 m/s (3.8e-4 sqrt(gH))
-    and +0.17 %; with the default shifting 0.025 m/s and +4 % (SHIFT_BUG)."""
+    and +0.17 %; with the default shifting before it took the speed relative to the tank,
+    0.025 m/s and +4 %."""
     v0, ramp, end, dt = 0.3, 0.2, 0.5, 1e-3
     om = math.pi / ramp
     t = np.arange(0.0, end + 0.2, 0.005)

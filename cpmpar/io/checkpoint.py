@@ -93,7 +93,9 @@ def write_checkpoint(comm, path, arrays, meta, parallel=None, fsync=True):
     Returns the path.  Raises ValueError (on every rank) for bad input arrays and OSError
     (on every rank) if the file could not be written or renamed.
     """
-    meta = dict(meta)
+    # the metadata is one collective dataset: every rank must write the same bytes, or the
+    # collective close hangs; rank 0's copy is the run's (per-rank timers differ)
+    meta = dict(comm.bcast(dict(meta), root=0))
     if "scene" in meta and "scene_hash" not in meta:
         meta["scene_hash"] = scene_hash(meta["scene"])
     x = np.asarray(arrays.get("x", np.zeros((0, 0))))

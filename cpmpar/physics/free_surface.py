@@ -108,8 +108,9 @@ def project_off_walls(vec, dist, wall_normal, radius):
 
 
 def surface_pressure(rho, normal, gravity, l0, offset=True):
-    """Gauge pressure of free-surface rows, Pa (see the module docstring)."""
+    """Gauge pressure of free-surface rows, Pa (see the module docstring).  ``gravity`` is
+    the effective body force g - a_tank, m/s^2: one vector, or one per row (a moving tank)."""
     if not offset:
         return np.zeros(len(rho))
-    head = -(normal @ np.asarray(gravity, float))
+    head = -np.sum(normal * np.asarray(gravity, float), axis=-1)
     return np.maximum(0.0, rho * 0.5 * l0 * head)
