@@ -282,3 +282,19 @@ def test_validation_errors_serial(comm, tmp_path):
 @pytest.mark.timeout(120)
 def test_validation_errors_all_ranks_raise(comm, shared_tmp):
     _check_errors(comm, shared_tmp)
+
+
+@pytest.mark.mpi(min_size=2)
+@pytest.mark.timeout(120)
+def test_rank_dependent_meta_does_not_hang(comm, shared_tmp):
+    """Per-rank metadata (timers, local counters) differs in length between ranks; the
+    collective metadata dataset must still be written with identical bytes (rank 0's), or
+    the collective close hangs.  Regression: a 2-rank run hung at its final checkpoint."""
+    path = os.path.join(shared_tmp, "ck_meta.h5")
+    meta = meta_for(7)
+    meta["timers"] = {"neighbours": 0.1 * (comm.rank + 1)}
+    meta["stats"] = {"steps": 7, **({"wall_collisions": 3} if comm.rank == 1 else {})}
+    write_checkpoint(comm, path, make_particles(comm.rank, 5 + comm.rank, seed=7), meta)
+    _, got = read_checkpoint(comm, path, expect_scene_hash=scene_hash(SCENE))
+    ok = got["timers"] == {"neighbours": 0.1} and got["stats"] == {"steps": 7}
+    assert_all(comm, ok, f"meta {got.get('timers')} {got.get('stats')}")
