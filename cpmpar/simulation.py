@@ -52,6 +52,7 @@ EXIT_CODES = {0: "finished", 2: "bad scene or input", 3: "pressure solve failed"
               75: "checkpointed after SIGTERM/SIGUSR1; restart with --restart"}
 
 CHECKPOINT = "checkpoint.h5"
+END_TOL = 1e-6   # a run within this fraction of a step of its end time is at the end
 
 
 def scene_hash(scene):
@@ -181,9 +182,16 @@ class Simulation:
                 raise InstabilityError(f"automatic time step {dt:.3g} s fell below time.dt_min = "
                                        f"{tc.dt_min:g} s (max |u| = {umax:.3g} m/s)")
         remaining = self.scene.time.end - self.t
-        # shorten only a step that would overshoot the end by more than round-off, so a run
-        # stopped at t and restarted steps exactly like an uninterrupted one
-        return remaining if 0 < remaining < dt * (1 - 1e-9) else dt
+        # Reach the end without a sliver of a step (the PPE source scales as 1/dt^2, so a
+        # step of round-off size blows up): the last step is the remainder when that is at
+        # least half a step (or within round-off of one step), and a remainder between 1 and
+        # 1.5 steps is split in two.  This is a deterministic function of (t, dt), so a
+        # restarted run steps like an uninterrupted one.
+        if remaining < dt * (1 + END_TOL):
+            return remaining if remaining < dt * (1 - 1e-9) or remaining > dt * (1 + 1e-9) else dt
+        if remaining < 1.5 * dt:
+            return 0.5 * remaining
+        return dt
 
     def default_dt_max(self):
         """cfl l0 / sqrt(2 g H), H the height span of the fluid regions (free-fall speed)."""
@@ -247,7 +255,7 @@ class Simulation:
                 code = self._checkpoint_and_stop()
                 self._finish()
                 return code
-            while self.t < end - 1e-12 * max(self.dt, 1e-30):
+            while self.t < end - END_TOL * max(self.dt, 1e-30):
                 self.dt = self.choose_dt()
                 want_probes = self.probes is not None and (
                     oc.probes_every == 0 or self.t + self.dt >= self.sched["probes"] - 1e-12)

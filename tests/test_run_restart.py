@@ -247,3 +247,22 @@ def test_checkpoint_from_1_rank_continued_on_all(comm, shared_tmp):
             bad.append(str(exc))
     assert_all(comm, all(c == 0 for c in codes), f"exit codes {codes}")
     assert_all(comm, not bad, "; ".join(bad))
+
+
+@pytest.mark.timeout(60)
+def test_no_sliver_last_step():
+    """The clock reaches the end without a round-off-sized step (the PPE source scales as
+    1/dt^2): fixed steps that add up to the end time with round-off stop there; a remainder
+    of 1.2 steps is taken as two equal steps of 0.6; a remainder of 0.7 steps as one."""
+    from types import SimpleNamespace
+    from cpmpar.simulation import END_TOL, Simulation
+    sim = Simulation.__new__(Simulation)
+    for end, t, dt, want in ((2.9, 2.9 - 2.1e-13, 1e-3, None), (1.0, 1.0 - 1.2e-3, 1e-3, 0.6e-3),
+                             (1.0, 1.0 - 0.7e-3, 1e-3, 0.7e-3), (1.0, 1.0 - 1e-3 * (1 + 1e-12), 1e-3, 1e-3)):
+        sim.scene = SimpleNamespace(time=SimpleNamespace(dt=dt, end=end))
+        sim.t = t
+        if want is None:
+            assert end - t < END_TOL * dt        # the loop stops: no step is taken
+            continue
+        got = sim.choose_dt()
+        assert abs(got - want) < 1e-15, (end, t, got, want)
