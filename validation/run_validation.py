@@ -105,8 +105,14 @@ class Ctx:
             try:
                 rc = proc.wait(timeout=timeout)
             except subprocess.TimeoutExpired:
-                os.killpg(proc.pid, signal.SIGKILL)     # the worker's own process group only
-                proc.wait()
+                # the worker's own process group only: SIGTERM ends the run after the step
+                # in progress with its records written; SIGKILL if that does not happen
+                os.killpg(proc.pid, signal.SIGTERM)
+                try:
+                    proc.wait(timeout=120)
+                except subprocess.TimeoutExpired:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                    proc.wait()
                 rc = f"killed after the {timeout} s limit"
         with open(os.path.join(out, "worker.log")) as fh:
             tail = fh.read()[-4000:]
@@ -289,11 +295,32 @@ def status_line(r):
             f"after {r['steps']} steps: `{(r.get('error') or '').splitlines()[0][:300] if r.get('error') else ''}`")
 
 
+def log_steps(out):
+    """(t, dt) of the progress lines in OUT/log.txt."""
+    t, dt = [], []
+    try:
+        with open(os.path.join(out, "log.txt")) as fh:
+            for line in fh:
+                m = re.search(r"t = ([0-9.eE+-]+)/\S+ s\s+step \d+\s+dt ([0-9.eE+-]+)", line)
+                if m and float(m.group(2)) > 1e-9:     # not a round-off last step
+                    t.append(float(m.group(1)))
+                    dt.append(float(m.group(2)))
+    except OSError:
+        pass
+    return np.array(t), np.array(dt)
+
+
 def plt():
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as p
     return p
+
+
+def cost(r):
+    """Particle-steps of a run (all particles, fluid and boundary, times steps): the cost
+    measure that does not depend on the load of the machine."""
+    return int(sum((r.get("counts") or {}).values()) * r.get("steps", 0))
 
 
 def total_wall(runs):
@@ -461,6 +488,7 @@ The a/{main['n']} run reached T = {T_last:.2f}.  The solver runs ahead of the ex
                 numbers=dict(max_abs_err=errs, T_reached={f"a/{r['n']}": r["t_reached"] * fac for r in runs},
                              err_at_points={f"a/{k}": v.tolist() for k, v in summary_err.items()},
                              wall_s={f"a/{r['n']}": r["wall_s"] for r in runs},
+                             cost={f"a/{r['n']}": cost(r) for r in runs},
                              status={f"a/{r['n']}": r["status"] for r in runs}))
 
 
@@ -520,7 +548,7 @@ table.
                 measured=f"{fmt(main['period'], '.4f')} s ({fmt_pct(main['err'])})", passed=bool(ok),
                 ranks=1, wall_s=total_wall(runs), figure=rel, runs=[run_info(r) for r in runs], section=md,
                 numbers=dict(points=[dict(l0=r["sp"], period=r["period"], err=r["err"], wall_s=r["wall_s"],
-                                          status=r["status"]) for r in runs]))
+                                          status=r["status"], cost=cost(r)) for r in runs]))
 
 
 # ---------------------------------------------------------------------------------------
@@ -541,10 +569,27 @@ def case_spheric10(ctx):
             i = np.argmax(s1[m])
             peaks.append(dict(period=k + 1, p_max=float(s1[m][i]), t_max=float(t[m][i]),
                               p_min=float(s1[m].min())))
+    # the step history from the progress lines of log.txt (every 5 s of wall time): with the
+    # automatic step dt = cfl l0 / max|u| below dt_max, so it also gives max|u| when the
+    # worker's own record is missing (a run killed before it wrote worker.npz)
+    lt, ldt = log_steps(r["out"])
+    cfl, l0 = 0.2, r.get("l0") or 0.0062
+    dt_min_t = (float(ldt.min()), float(lt[np.argmin(ldt)])) if len(ldt) else None
+    if not np.isfinite(umax) and len(ldt):
+        umax = float((cfl * l0 / ldt).max())
     ok = r["status"] == "completed" and finite and umax < 2 * math.sqrt(G * h)
     path, rel = ctx.fig("spheric10.png")
     p = plt()
-    fig, ax = p.subplots(figsize=(10, 3.8))
+    fig, axs = p.subplots(2, 1, figsize=(10, 6.5), sharex=True)
+    ax = axs[0]
+    if len(ldt):
+        axs[1].semilogy(lt, ldt, ".-", label="time step (log.txt)")
+        axs[1].semilogy(lt, np.minimum(cfl * l0 / ldt, 1e3), ".-", label="cfl l0 / dt (= max|u| when dt < dt_max), m/s")
+    if len(u):
+        axs[1].semilogy(r["rec"]["t"], u, lw=0.7, label="max |u| of the fluid, m/s")
+    axs[1].axhline(2 * math.sqrt(G * h), color="r", ls="--", lw=0.8, label="2 sqrt(g h)")
+    axs[1].set(xlabel="t (s)")
+    axs[1].legend(fontsize=7)
     if len(t):
         ax.plot(t, s1, lw=0.7, label="sensor 1 (left wall, y = 0.093 m)")
         ax.plot([q["t_max"] for q in peaks], [q["p_max"] for q in peaks], "rv", label="peak per period")
@@ -565,7 +610,8 @@ the peaks are reported, not compared.  Criterion: no blow-up (the run completes,
 value finite, max\\|u\\| < 2 sqrt(g h) = {2 * math.sqrt(G * h):.2f} m/s).
 
 Run: {status_line(r)}; particles {r.get('counts')}; wall time {r['wall_s']:.0f} s;
-max\\|u\\| over the run {fmt(umax)} m/s; all probe values finite: {finite}.
+max\\|u\\| over the run {fmt(umax)} m/s; all probe values finite: {finite}; smallest automatic
+step {'n/a' if not dt_min_t else f"{dt_min_t[0]:.3g} s (at t = {dt_min_t[1]:.3f} s; cfl l0 / dt = {cfl * l0 / dt_min_t[0]:.3g} m/s)"}.
 
 {md_table(["excitation period", "t of peak (s)", "sensor-1 peak (Pa)", "sensor-1 min (Pa)"], rows)}
 
@@ -731,7 +777,7 @@ def case_piston(ctx):
             ratio = a["f"] / b["f"]
             for r in (a, b):
                 points.append(dict(n=n, lin=lin, gamma=r["gamma"], f=r["f"], f_th=r["f_th"], err=r["err"],
-                                   decay=r["decay"], wall_s=r["wall_s"], status=r["status"],
+                                   decay=r["decay"], wall_s=r["wall_s"], status=r["status"], cost=cost(r),
                                    ratio_err=ratio / math.sqrt(1.4) - 1))
                 rows.append([f"L/{n}", lin, r["gamma"], status_line(r) if r["status"] != "completed" else "completed",
                              fmt(r["f"], ".4f"), fmt(r["f_th"], ".4f"), fmt_pct(r["err"]),
@@ -833,7 +879,7 @@ def case_connected(ctx):
     ok = r["status"] == "completed" and f_dom is not None and F_BOUNDS[0] <= f_dom <= F_BOUNDS[1]
     path, rel = ctx.fig("slosh_connected.png")
     p = plt()
-    fig, ax = p.subplots(2, 1, figsize=(10, 6), sharex=False)
+    fig, ax = p.subplots(3, 1, figsize=(10, 8.5), sharex=False)
     for name in ("P_A1", "P_W1", "P_W3"):
         if name in cols:
             ax[0].plot(t, cols[name], lw=0.7, label=name)
@@ -846,10 +892,20 @@ def case_connected(ctx):
             ax[1].plot(tr, cr[name], lw=0.7, label=name)
     ax[1].set(xlabel="t (s)", ylabel="gauge pressure (Pa)", title="at rest (motion.type = none)")
     ax[1].legend(fontsize=8)
+    if len(r["rec"].get("umax", [])):
+        ax[2].semilogy(r["rec"]["t"], r["rec"]["umax"], label="rolling")
+    if len(rr["rec"].get("umax", [])):
+        ax[2].semilogy(rr["rec"]["t"], rr["rec"]["umax"], label="at rest")
+    ax[2].set(xlabel="t (s)", ylabel="max |u| of the fluid (m/s)")
+    ax[2].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     p.close(fig)
     umax_roll = float(r["rec"]["umax"].max()) if len(r["rec"].get("umax", [])) else math.nan
+    u_hist, t_hist = r["rec"].get("umax", np.zeros(0)), r["rec"].get("t", np.zeros(0))
+    over = np.flatnonzero(u_hist > 1.0)
+    t_over1 = float(t_hist[over[0]]) if len(over) else None
+    u_before = float(u_hist[: over[0]].max()) if len(over) and over[0] > 0 else umax_roll
     stats = []
     for name in ("P_A1", "P_W1", "P_W3"):
         if name in cols and len(t):
@@ -863,7 +919,8 @@ bounds {F_BOUNDS[0]}-{F_BOUNDS[1]} Hz (adopted {F_ADOPTED} Hz; the scene file's 
 derivation; the seed measured 6.120 Hz).
 
 Rolling run: {status_line(r)}; particles {r.get('counts')}; wall time {r['wall_s']:.0f} s;
-max\\|u\\| up to there {fmt(umax_roll)} m/s.  Spectrum: {spec_txt}.
+max\\|u\\| up to there {fmt(umax_roll)} m/s{'' if t_over1 is None else f"; it first exceeded 1 m/s at t = {t_over1:.3f} s (before that at most {u_before:.3g} m/s)"}.
+Spectrum: {spec_txt}.
 
 {md_table(["probe", "min (Pa)", "max (Pa)", "last (Pa)"], stats)}
 
@@ -888,6 +945,11 @@ max\\|u\\| < 1e-2 sqrt(g d) and \\|p_pocket\\| < 1 % of rho_w g d = {0.01 * RHO_
 
 # ---------------------------------------------------------------------------------------
 # 8. accuracy against wall time (from the results of cases 2, 3 and 6; runs nothing)
+def _mps(q):
+    c = q.get("cost")
+    return f"{c / 1e6:.2f}" if c else "n/a"
+
+
 def case_accuracy(ctx, results):
     cases = results.get("cases", {})
     rows, series = [], []
@@ -896,7 +958,7 @@ def case_accuracy(ctx, results):
     if sl:
         pts = [q for q in sl["numbers"]["points"]]
         rows += [["sloshing period", f"l0 = {q['l0']:.4g} (h/{0.5 / q['l0']:.0f})", 1, fmt_pct(q["err"]),
-                  f"{q['wall_s']:.0f}"] for q in pts]
+                  f"{q['wall_s']:.0f}", _mps(q)] for q in pts]
         series.append(("sloshing period (1 rank)", [(q["wall_s"], abs(q["err"]), f"h/{0.5 / q['l0']:.0f}") for q in pts
                                                       if q["err"] is not None and np.isfinite(q["err"])]))
     pi = ok(cases.get("piston"), "points")
@@ -905,7 +967,7 @@ def case_accuracy(ctx, results):
             for gamma in (1.4, 1.0):
                 pts = [q for q in pi["numbers"]["points"] if q["lin"] == lin and q["gamma"] == gamma]
                 rows += [[f"piston frequency, {lin}, gamma {gamma}", f"L/{q['n']}", 1, fmt_pct(q["err"]),
-                          f"{q['wall_s']:.0f}"] for q in pts]
+                          f"{q['wall_s']:.0f}", _mps(q)] for q in pts]
                 series.append((f"piston f, {lin}, gamma {gamma} (1 rank)",
                                [(q["wall_s"], abs(q["err"]), f"L/{q['n']}") for q in pts
                                 if q["err"] is not None and np.isfinite(q["err"])]))
@@ -916,7 +978,8 @@ def case_accuracy(ctx, results):
         for k, e in nb["max_abs_err"].items():
             rows.append(["dam-break front, max \\|Z/Z_M&M - 1\\| over 1.5 < T < min(6, T_end)",
                          f"{k} (to T = {nb['T_reached'][k]:.2f})", db["ranks"],
-                         fmt(100 * e, ".1f") + " %" if e is not None else "n/a", f"{nb['wall_s'][k]:.0f}"])
+                         fmt(100 * e, ".1f") + " %" if e is not None else "n/a", f"{nb['wall_s'][k]:.0f}",
+                         _mps({"cost": nb.get("cost", {}).get(k)})])
             if e is not None:
                 pts.append((nb["wall_s"][k], e, k))
         series.append((f"dam-break front ({db['ranks']} ranks)", pts))
@@ -936,7 +999,7 @@ def case_accuracy(ctx, results):
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     p.close(fig)
-    table = md_table(["quantity", "resolution", "ranks", "error", "wall s"], rows)
+    table = md_table(["quantity", "resolution", "ranks", "error", "wall s", "particle-steps (1e6)"], rows)
     return dict(table=table, figure=rel)
 
 
@@ -1048,7 +1111,10 @@ def write_doc(ctx, results):
     if acc:
         lines += ["Error of each measured quantity against the wall time of the run that produced it (from the",
                   "cases above; the sloshing and piston runs serial, the dam break on 2 ranks; wall time",
-                  "includes start-up and the contention of the shared machine).", "",
+                  "includes start-up and the contention of the shared machine: up to three of these runs and",
+                  "other jobs shared the 2 cores, so equal-size runs differ by up to 3x).  The particle-steps",
+                  "(all particles, fluid and boundary, times the steps) are the cost that does not depend on the",
+                  "load.", "",
                   acc["table"], "", f"![accuracy against wall time]({acc['figure']})", ""]
     else:
         lines += ["Not available: the sloshing, piston and dam-break cases have not been run.", ""]

@@ -102,7 +102,9 @@ def main(spec_path):
         res["l0"] = sc.l0
         res["end"] = sc.time.end
         n_ph = len(sc.phases)
-        sim = Simulation(sc, comm, out_dir=out, quiet=True, handle_signals=False)
+        # SIGTERM (the caller's time limit) ends the run after the step in progress, with
+        # exit code 75 and the records written (the checkpoint itself is skipped, below)
+        sim = Simulation(sc, comm, out_dir=out, quiet=True, handle_signals=True)
         if not spec.get("checkpoints", False):
             # The validation never restarts, and on 2 ranks the checkpoint write can hang:
             # its meta_json dataset is sized from per-rank values (wall_s, io_s, timers), so
@@ -136,7 +138,8 @@ def main(spec_path):
 
         st.step = step
         code = sim.run()
-        res["status"] = "completed" if code == 0 else f"exit {code}"
+        res["status"] = ("completed" if code == 0 else
+                         "stopped by SIGTERM (time limit)" if code == 75 else f"exit {code}")
         if "final" in measure:
             final = gather_fluid(st)
     except Exception as exc:   # noqa: BLE001 - every failure is recorded and reported
