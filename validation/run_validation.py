@@ -49,9 +49,10 @@ sys.path.insert(0, ROOT)
 # ---------------------------------------------------------------------------------------
 # context: where things go, the machine, running one scene
 class Ctx:
-    def __init__(self, quick, out_root=None, reuse=False):
+    def __init__(self, quick, out_root=None, reuse=False, analyse_only=False):
         self.quick = quick
-        self.reuse = reuse
+        self.reuse = reuse or analyse_only
+        self.analyse_only = analyse_only
         if quick:
             base = os.path.join(ROOT, "validate_out", "quick")
             self.out = os.path.join(base, "runs")
@@ -80,6 +81,9 @@ class Ctx:
         os.makedirs(out, exist_ok=True)
         spec = {"scene": os.path.join(SCENES, scene), "overrides": list(overrides), "out": out,
                 "measure": list(measure), "every": every}
+        if self.analyse_only:
+            print(f"  analyse {label} (--analyse-only: what the folder holds)", flush=True)
+            return self._collect(label, scene, overrides, ranks, out, 0, "", None, None)
         if self.reuse and self._same_spec(out, spec):
             print(f"  reuse {label} (--reuse: the outputs of the same spec are kept)", flush=True)
             return self._collect(label, scene, overrides, ranks, out, 0, "", None, None)
@@ -137,6 +141,33 @@ class Ctx:
             with open(wj) as fh:
                 res.update(json.load(fh))
             res.pop("spec", None)
+        if not os.path.exists(wj):
+            lt, _ = log_steps(out)
+            if len(lt):
+                res.update(status="stopped", t_reached=float(lt[-1]),
+                           error="the worker was stopped before it wrote its record (worker.json); "
+                                 "time reached from the last progress line of log.txt")
+                try:
+                    with open(os.path.join(out, "log.txt")) as fh:
+                        text = fh.read()
+                    m = re.findall(r"step (\d+)", text)
+                    res["steps"] = int(m[-1]) if m else 0
+                    stamps = re.findall(r"^(\d{4}-\d\d-\d\d \d\d:\d\d:\d\d)", text, re.M)
+                    if len(stamps) >= 2:
+                        a, b = (_dt.datetime.strptime(x, "%Y-%m-%d %H:%M:%S") for x in (stamps[0], stamps[-1]))
+                        res["wall_s"] = (b - a).total_seconds()    # start-up line to the last progress line
+                    c = re.search(r"particles (\{[^}]*\})", text)
+                    if c:
+                        import ast
+                        res["counts"] = ast.literal_eval(c.group(1))
+                except OSError:
+                    pass
+            try:
+                from cpmpar import scene as scene_mod
+                sc = scene_mod.load(os.path.join(SCENES, scene), overrides=list(overrides))
+                res.update(l0=sc.l0, end=sc.time.end)
+            except Exception:   # noqa: BLE001
+                pass
         if res["status"] == "no result" or rc not in (0,):
             res["error"] = res.get("error") or f"worker exit {rc}: {tail[-1500:]}"
             if res["status"] == "completed":
@@ -163,6 +194,7 @@ class Ctx:
         if wall is not None:
             with open(os.path.join(out, "run.json"), "w") as fh:
                 json.dump({"process_wall_s": wall, "load_avg": load}, fh)
+        res["wall_s"] = res["wall_s"] or 0.0
         print(f"    -> {res['status']}, t = {res['t_reached']:.4g} s, {res['steps']} steps, "
               f"{res['wall_s']:.1f} s" + (f"; {res['error'][:300]}" if res.get("error") else ""),
               flush=True)
@@ -568,7 +600,7 @@ def case_spheric10(ctx):
         if np.any(m):
             i = np.argmax(s1[m])
             peaks.append(dict(period=k + 1, p_max=float(s1[m][i]), t_max=float(t[m][i]),
-                              p_min=float(s1[m].min())))
+                              p_min=float(s1[m].min()), t0=k * Tex, t1=float(min((k + 1) * Tex, t[-1]))))
     # the step history from the progress lines of log.txt (every 5 s of wall time): with the
     # automatic step dt = cfl l0 / max|u| below dt_max, so it also gives max|u| when the
     # worker's own record is missing (a run killed before it wrote worker.npz)
@@ -577,7 +609,17 @@ def case_spheric10(ctx):
     dt_min_t = (float(ldt.min()), float(lt[np.argmin(ldt)])) if len(ldt) else None
     if not np.isfinite(umax) and len(ldt):
         umax = float((cfl * l0 / ldt).max())
-    ok = r["status"] == "completed" and finite and umax < 2 * math.sqrt(G * h)
+    stop_note = ("The run was stopped by hand (SIGTERM) at that point: the validation's time budget was spent, "
+                 "and with the automatic step down to about 1e-5 s the rest of the third period would have "
+                 "taken about an hour more (log.txt ETA).  " if r["status"] == "stopped" else "")
+    ulim = 2 * math.sqrt(G * h)
+    if len(u):
+        i = np.flatnonzero(u > ulim)
+        t_over = float(r["rec"]["t"][i[0]]) if len(i) else None
+    else:
+        i = np.flatnonzero(cfl * l0 / ldt > ulim) if len(ldt) else []
+        t_over = float(lt[i[0]]) if len(i) else None     # to the 5 s of wall time between log lines
+    ok = r["status"] == "completed" and finite and umax < ulim
     path, rel = ctx.fig("spheric10.png")
     p = plt()
     fig, axs = p.subplots(2, 1, figsize=(10, 6.5), sharex=True)
@@ -592,7 +634,8 @@ def case_spheric10(ctx):
     axs[1].legend(fontsize=7)
     if len(t):
         ax.plot(t, s1, lw=0.7, label="sensor 1 (left wall, y = 0.093 m)")
-        ax.plot([q["t_max"] for q in peaks], [q["p_max"] for q in peaks], "rv", label="peak per period")
+        full = [q for q in peaks if q["t1"] >= q["period"] * Tex - 1e-6]
+        ax.plot([q["t_max"] for q in full], [q["p_max"] for q in full], "rv", label="peak per (whole) period")
     for k in range(len(peaks) + 1):
         ax.axvline(k * Tex, color="k", lw=0.4, ls=":")
     ax.set(xlabel="t (s)", ylabel="gauge pressure (Pa)",
@@ -601,7 +644,9 @@ def case_spheric10(ctx):
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     p.close(fig)
-    rows = [[q["period"], f"{q['t_max']:.3f}", f"{q['p_max']:.0f}", f"{q['p_min']:.0f}"] for q in peaks]
+    rows = [[q["period"], f"{q['t0']:.3f} - {q['t1']:.3f}"
+             + (" (part)" if q["t1"] < (q["period"]) * Tex - 1e-6 else ""),
+             f"{q['t_max']:.3f}", f"{q['p_max']:.0f}", f"{q['p_min']:.0f}"] for q in peaks]
     md = f"""SPHERIC Test 10 (Souto-Iglesias et al.), `scenes/spheric10.toml` as it is: 0.900 x 0.508 m
 tank, water 0.093 m deep, rolled +-4 deg about the centre of its bottom with period 1.6295 s
 (0.5 s ramp), l0 = h/15 = 0.0062 m, cfl 0.2, dt_max 1e-3 s, three excitation periods, 2 ranks.
@@ -610,18 +655,23 @@ the peaks are reported, not compared.  Criterion: no blow-up (the run completes,
 value finite, max\\|u\\| < 2 sqrt(g h) = {2 * math.sqrt(G * h):.2f} m/s).
 
 Run: {status_line(r)}; particles {r.get('counts')}; wall time {r['wall_s']:.0f} s;
-max\\|u\\| over the run {fmt(umax)} m/s; all probe values finite: {finite}; smallest automatic
+{stop_note}max\\|u\\| over the run {fmt(umax)} m/s; all probe values finite: {finite}; smallest automatic
 step {'n/a' if not dt_min_t else f"{dt_min_t[0]:.3g} s (at t = {dt_min_t[1]:.3f} s; cfl l0 / dt = {cfl * l0 / dt_min_t[0]:.3g} m/s)"}.
+{'' if t_over is None else f"max|u| first exceeded 2 sqrt(g h) at t = {t_over:.3f} s"
+ + ("" if len(u) else " (from the time steps of log.txt, which has a line every 5 s of wall time)") + "."}
 
-{md_table(["excitation period", "t of peak (s)", "sensor-1 peak (Pa)", "sensor-1 min (Pa)"], rows)}
+{md_table(["excitation period", "window (s)", "t of peak (s)", "sensor-1 peak (Pa)", "sensor-1 min (Pa)"], rows)}
 
 ![spheric10]({rel})
 """
     return dict(criterion="no blow-up (completes, finite, max|u| < 2 sqrt(gh))",
-                measured=f"{r['status']}, max\\|u\\| {fmt(umax)} m/s, sensor-1 peaks "
-                         + ", ".join(f"{q['p_max']:.0f}" for q in peaks) + " Pa",
+                measured=f"{r['status']} at t = {r['t_reached']:.3g} s, max\\|u\\| {fmt(umax)} m/s"
+                         + ("" if t_over is None else f" (> 2 sqrt(gh) from t = {t_over:.2f} s)")
+                         + ", sensor-1 peak per period " + ", ".join(
+                             f"{q['p_max']:.0f}" + ("" if q["t1"] >= q["period"] * Tex - 1e-6 else " (part)")
+                             for q in peaks) + " Pa",
                 passed=bool(ok), ranks=2, wall_s=r["wall_s"], figure=rel, runs=[run_info(r)], section=md,
-                numbers=dict(umax=umax, peaks=peaks, finite=finite))
+                numbers=dict(umax=umax, peaks=peaks, finite=finite, t_over=t_over, dt_min=dt_min_t))
 
 
 # ---------------------------------------------------------------------------------------
@@ -1028,8 +1078,9 @@ FINDINGS = """\
   in the last step (arithmetic, same_phase: to 3.1e6 m/s).  The piston runs (end 2.0 s, dt 5e-4 s)
   also ended with 4001 steps; their P_air history shows no jump in that step.  Workaround in
   `validation/worker.py`: for a fixed-dt scene whose end is a whole number of steps, the end is
-  set a millionth of a step earlier, so the run stops after the last whole step.
-  Reproduce: `python -m cpmpar run scenes/two_layer.toml --out /tmp/tl` and compare the last two
+  set a millionth of a step earlier, so the run stops after the last whole step.  Fixed in
+  the solver by commit 83b7a86 (07:31, after the runs above were started; the workaround is
+  kept and is harmless with the fix).  Reproduce on an older tree: `python -m cpmpar run scenes/two_layer.toml --out /tmp/tl` and compare the last two
   rows of probes.csv (times 2.02 and 2.02) and the velocities of the last snapshot.
 * **The checkpoint write can hang on 2 ranks.**  `write_checkpoint` creates the `meta_json`
   dataset collectively (MPI-IO) with the length of each rank's own JSON, and the meta holds
@@ -1042,7 +1093,8 @@ FINDINGS = """\
   --set scene.spacing=0.02 --set time.dt=2e-3 --set time.end=0.2 --set output.fields_every=0`
   never exits (checkpoint.h5.tmp left behind).  It depends on the digits of the timers, so it
   is intermittent.  Workaround in `validation/worker.py`: the validation runs write no
-  checkpoints (they are never restarted).
+  checkpoints (they are never restarted).  Fixed in the solver by commit 800a571 (07:26:
+  checkpoint metadata from rank 0, identical on every rank).
 """
 
 
@@ -1087,7 +1139,7 @@ def write_doc(ctx, results):
         f"{n}: commit {cases[n]['source']['commit']}"
         + (f" + uncommitted changes to {', '.join(cases[n]['source']['modified'])} (diff {cases[n]['source']['diff_sha']})"
            if cases[n]["source"]["modified"] else "")
-        + f", run {cases[n]['date'][:16]}"
+        + f", finished {cases[n]['date'][:16]}"
         for n in DOC_ORDER if n in cases) + ".", ""]
     lines += ["## Reproduce", "",
               "```",
@@ -1158,6 +1210,9 @@ def main(argv=None):
     ap.add_argument("--reuse", action="store_true",
                     help="do not rerun a run whose output folder holds a finished run of the same spec "
                          "(re-analyse only)")
+    ap.add_argument("--analyse-only", action="store_true",
+                    help="run nothing: analyse what the output folders hold (a run stopped before it "
+                         "wrote worker.json is reported from its probes and log.txt)")
     ap.add_argument("--stop-after", type=float, default=None, metavar="MIN",
                     help="start no new case after this many minutes")
     args = ap.parse_args(argv)
@@ -1165,7 +1220,8 @@ def main(argv=None):
     if args.list:
         print("\n".join(f"{n:12s} {TITLES[n]}" for n in names))
         return 0
-    ctx = Ctx(args.quick, reuse=args.reuse)
+    ctx = Ctx(args.quick, reuse=args.reuse, analyse_only=args.analyse_only)
+    args.reuse = args.reuse or args.analyse_only
     results = {"cases": {}}
     if os.path.exists(ctx.results):
         with open(ctx.results) as fh:
