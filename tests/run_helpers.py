@@ -26,10 +26,22 @@ SCENE = os.path.join(ROOT, "scenes", "dambreak.toml")
 PY = sys.executable
 DT = 1e-3
 SPACING = 0.02
-# the output contract checker (owned by the validation tooling, outside this repository)
-CHECKER = os.environ.get("CPMPAR_CHECK_RUN_OUTPUTS",
-                         os.path.join(os.path.dirname(ROOT), "shared", "tools",
-                                      "check_run_outputs.py"))
+
+
+def find_checker():
+    """The output-contract checker: $CPMPAR_CHECK_RUN_OUTPUTS, the shared tools next to the
+    repository (shared/tools/check_run_outputs.py, the reference), else the copy of it kept
+    in tools/ so that a clone without shared/ still checks its outputs."""
+    cands = [os.environ.get("CPMPAR_CHECK_RUN_OUTPUTS", "")]
+    for base in (os.environ.get("CPMPAR_SHARED", ""), os.path.join(ROOT, "shared"),
+                 os.path.join(os.path.dirname(ROOT), "shared"), "/work/shared"):
+        if base:
+            cands.append(os.path.join(base, "tools", "check_run_outputs.py"))
+    cands.append(os.path.join(ROOT, "tools", "check_run_outputs.py"))
+    return next(os.path.abspath(c) for c in cands if c and os.path.exists(c))
+
+
+CHECKER = find_checker()
 SNAPSHOT_FIELDS = ("id", "position", "velocity", "pressure", "density", "phase", "kind")
 
 

@@ -25,17 +25,9 @@ from cpmpar.io import xdmf as xdmf_mod
 from cpmpar.io.fields import SNAPSHOT
 from cpmpar.particles import FIELDS
 
-def _find_checker():
-    """The project's output-contract checker (shared/tools), wherever shared/ is laid."""
-    for base in (os.environ.get("CPMPAR_SHARED", ""), os.path.join(ROOT, "shared"),
-                 os.path.join(ROOT, "..", "shared"), "/work/shared"):
-        path = os.path.join(base, "tools", "check_run_outputs.py")
-        if base and os.path.exists(path):
-            return os.path.abspath(path)
-    return None
+from run_helpers import find_checker  # noqa: E402
 
-
-CHECKER = _find_checker()
+CHECKER = find_checker()
 SCENE = '[scene]\nname = "iotest"\nspacing = 0.01\n'
 
 
