@@ -303,11 +303,11 @@ class Stepper:
         fl_b = np.zeros(len(F))
         fl_K = np.zeros(len(F))
         inc = ~comp_F
-        need_density = np.any(comp_F) or (np.any(inc) and num.source != "divergence")
-        xs = x   # the walls already carry the predicted offset (step 2)
+        # (the walls already carry the predicted free-fall offset of step 2, so the number
+        # densities of the predicted configuration do not count it again)
         if np.any(inc):
             if num.source != "divergence":
-                nds, _, _ = dens.number_density(st, xs, self.r_n, "mps")
+                nds, _, _ = dens.number_density(st, x, self.r_n, "mps")
                 src_d = (1.0 - nds[inc] / self.n0_w) / self.kappa_w / (dt * dt)
             if num.source != "density":
                 src_v = st.divergence(ps["us"])[inc] / dt
@@ -323,7 +323,7 @@ class Stepper:
             pidx = phase_F[comp_F]
             if num.air_density == "number_density":
                 # seed: rho* from the number density of the predicted positions
-                na, _, _ = dens.number_density(st, xs, self.r_n, "linear")
+                na, _, _ = dens.number_density(st, x, self.r_n, "linear")
                 rho_star = dens.intermediate_density(self.ph_rho0[pidx], na[comp_F], self.n0_a, self.kappa_a)
             else:
                 # Lagrangian continuity over the predictor: rho* = rho^n (1 - dt div u*)
@@ -479,9 +479,6 @@ class Stepper:
         if any_true(comm, bad):
             raise InstabilityError(f"non-finite velocity or pressure at t = {tn1:.6g} s; "
                                    "reduce time.dt or time.cfl")
-        # references for diagnostics and tests (owned fluid rows F; local indices)
-        self.diag = {"F": F, "B": B, "surface": dirichlet[: len(F)], "dry": mir.dry,
-                     "mirror_mode": mir.mode, "grad": grad, "source": fl_b, "x": x.copy(), "st": st, "rp": rp}
         ps.drop_halo()
         nsurf = allsum(comm, int(np.count_nonzero(dirichlet)))
         nfall = allsum(comm, int(np.count_nonzero(st.level > 0)))
