@@ -45,6 +45,7 @@ from .physics.probes import elevation, sample_pressure
 
 HALO_FIELDS = ("gid", "x", "u", "rho", "phase", "kind", "comp", "row")
 MAX_EXTRAPOLATION = 2.0   # sum |weights| beyond which a mirror point is outside the fluid
+MAX_PHASE_EXTRAPOLATION = 6.0   # largest one-sided phase fit kept at an interface (walls)
 
 
 class Timers:
@@ -230,7 +231,8 @@ class Stepper:
         mirror_x = (self.motion.to_inertial(ps["mt"][B], tn1, mst) + wall_shift) if len(B) \
             else np.zeros((0, self.dim))
         mir = walls.MirrorRows(x, mirror_x, B, grid, fluid_all, ps["phase"], self.r_max,
-                               num.cond_tol, max_abs=np.inf)
+                               num.cond_tol, max_abs=np.inf, wet_abs=MAX_EXTRAPOLATION,
+                               keep_abs=MAX_PHASE_EXTRAPOLATION)
         wet = mir.set_wetness(MAX_EXTRAPOLATION)
         # boundary particles: wet or dry; phase and density of the fluid nearest the mirror
         # point; the mirrored velocity (viscous term) in "u"; the reflected predicted
@@ -350,8 +352,8 @@ class Stepper:
         # air) fixes the pressure only up to a constant: pin the fluid particle of lowest
         # global id to its previous pressure (deterministic on any rank count)
         surface_rows = dirichlet
-        n_fixed = allsum(comm, int(np.count_nonzero(dirichlet)) + int(np.count_nonzero(mir.dry))
-                         + int(np.count_nonzero(comp_F)))
+        # (dry boundary rows are decoupled from the fluid and fix nothing)
+        n_fixed = allsum(comm, int(np.count_nonzero(dirichlet)) + int(np.count_nonzero(comp_F)))
         if n_fixed == 0:
             # compatibility: the sources of an enclosed incompressible fluid must sum to
             # zero (the volume is fixed); remove their mean so the pinned row does not

@@ -170,6 +170,59 @@ def test_mixed_scene_at_rest():
 
 
 # ------------------------------------------------------------------------------------------
+def _disordered_equal_density(tmp_path, gradient):
+    """The two-layer box at l0 = 0.01 m with both regions jittered by +-0.1 l0 and the 'air'
+    given the water's density and viscosity: two phase labels on one fluid.  Returns
+    (max|u| after the first step, max|u| after 0.4 s, or inf if the run failed)."""
+    from mpi4py import MPI
+    src = open(os.path.join(SCENES, "two_layer.toml")).read()
+    for box in ("[[0.0, 0.0], [0.1, 0.1]]", "[[0.0, 0.1], [0.1, 0.2]]"):
+        src = src.replace(f"box = {box}", f"box = {box}\njitter = 0.1")
+    path = tmp_path / f"jitter_{gradient}.toml"
+    path.write_text(src)
+    sc = scene.load(str(path), overrides=[
+        "scene.spacing=0.01", "phase.air.density=1000", "phase.air.viscosity=1e-3",
+        f"numerics.interface_gradient={gradient}"])
+    st = Stepper(sc, MPI.COMM_SELF)
+    dt, t, first = sc.time.dt, 0.0, None
+    try:
+        for k in range(400):
+            st.step(t, dt)
+            t += dt
+            v = st.max_speed()
+            first = v if first is None else first
+            if v > 1.0:
+                return first, math.inf
+    except Exception:   # a diverged solve or non-finite state: unstable
+        return first, math.inf
+    finally:
+        st.destroy()
+    return first, st.max_speed()
+
+
+@pytest.mark.timeout(600)
+def test_disordered_interface_equal_density_pair_form(tmp_path):
+    """With equal densities the pair-density form (seed Eq. 4) is single-phase CPM, so a
+    disordered box at rest must relax as one fluid does: the projection of the jittered start
+    sets the particles moving (max|u| = 0.022 m/s after one step) and after 0.4 s max|u| has
+    fallen below 0.6 of that (measured 0.48; one phase, 0.36)."""
+    first, last = _disordered_equal_density(tmp_path, "pair")
+    assert last < 0.6 * first, (first, last)
+
+
+@pytest.mark.timeout(600)
+@pytest.mark.xfail(strict=True, reason="same-phase interface gradients are unstable on "
+                   "disordered interfaces (open: issue 5, moving two-phase tanks)")
+def test_disordered_interface_equal_density_same_phase(tmp_path):
+    """The same test with the default same-phase gradient at interface rows: one-sided fits
+    there, against the PPE's full-stencil Laplacian, amplify the disorder even at a density
+    ratio of 1 (measured: 0.044 m/s after one step, 0.8 m/s at 0.3 s).  This is the instability
+    that stops every swaying or rolling two-phase tank."""
+    first, last = _disordered_equal_density(tmp_path, "same_phase")
+    assert last < 0.6 * first, (first, last)
+
+
+# ------------------------------------------------------------------------------------------
 @pytest.mark.mpi(min_size=2)
 @pytest.mark.timeout(300)
 def test_two_phase_rank_independence(comm):

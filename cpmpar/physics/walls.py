@@ -34,10 +34,15 @@ from ..operators import _cholesky_scaled, _inverse_scaled
 
 @njit(cache=True)
 def _mirror_weights(x, xm, bidx, indptr, indices, fluid, phase, R, tol, out_w, nearest, mode,
-                    max_abs, sumabs):
+                    max_abs, sumabs, wet_abs, keep_abs, alt_w):
     """Per boundary row q: weights out_w[t] for candidates indices[t] (0 for non-fluid or
     unused), nearest fluid particle (or -1) and the mode used (0 phase-linear,
-    1 all-linear, 2 Shepard, 3 dry)."""
+    1 all-linear, 2 Shepard, 3 dry).
+
+    sumabs[q] measures how far x_m lies outside the fluid: the sum of |weights| of the
+    phase fit, or, where that fit extrapolates beyond ``wet_abs`` (a mirror point beside a
+    water/air interface sees its own phase on one side only), of the fit to all fluid.  The
+    phase fit is then still used for the value if its sum stays within ``keep_abs``."""
     d = x.shape[1]
     nb = d + 1
     M = np.empty((nb, nb))
@@ -67,6 +72,8 @@ def _mirror_weights(x, xm, bidx, indptr, indices, fluid, phase, R, tol, out_w, n
             mode[q] = 3
             continue
         done = False
+        have_alt = False
+        alt_abs = 0.0
         for attempt in range(2):
             ph = phase[best]
             cnt = 0
@@ -119,6 +126,21 @@ def _mirror_weights(x, xm, bidx, indptr, indices, fluid, phase, R, tol, out_w, n
             sabs = 0.0
             for t in range(b0, e0):
                 sabs += abs(out_w[t])
+            if attempt == 0 and sabs > wet_abs:
+                # one-sided phase cloud: keep it for the value, judge wetness on all fluid
+                if sabs <= keep_abs:
+                    have_alt = True
+                    alt_abs = sabs
+                    for t in range(b0, e0):
+                        alt_w[t] = out_w[t]
+                continue
+            if have_alt and sabs <= wet_abs:
+                for t in range(b0, e0):
+                    out_w[t] = alt_w[t]
+                sumabs[q] = sabs
+                mode[q] = 0
+                done = True
+                break
             if sabs > max_abs:
                 for t in range(b0, e0):
                     out_w[t] = 0.0
@@ -127,6 +149,13 @@ def _mirror_weights(x, xm, bidx, indptr, indices, fluid, phase, R, tol, out_w, n
             mode[q] = attempt
             done = True
             break
+        if not done and have_alt:
+            # no usable fit to all fluid: the phase fit decides (and extrapolates: dry)
+            for t in range(b0, e0):
+                out_w[t] = alt_w[t]
+            sumabs[q] = alt_abs
+            mode[q] = 0
+            done = True
         if done:
             continue
         # Shepard average of the fluid within R
@@ -161,7 +190,8 @@ class MirrorRows:
     extrapolation).  Rows whose linear weights exceed ``max_abs`` fall back to Shepard.
     """
 
-    def __init__(self, x, xm, bidx, grid, fluid, phase, radius, tol=1e-3, max_abs=10.0):
+    def __init__(self, x, xm, bidx, grid, fluid, phase, radius, tol=1e-3, max_abs=10.0,
+                 wet_abs=np.inf, keep_abs=np.inf):
         self.bidx = np.ascontiguousarray(bidx, np.int64)
         self.xm = np.ascontiguousarray(xm, np.float64)
         self.indptr, self.indices = grid.query(self.xm, radius)
@@ -172,7 +202,8 @@ class MirrorRows:
         _mirror_weights(np.ascontiguousarray(x, np.float64), self.xm, self.bidx, self.indptr,
                         self.indices, np.ascontiguousarray(fluid, np.bool_),
                         np.ascontiguousarray(phase), float(radius), float(tol), self.weight,
-                        self.nearest, self.mode, float(max_abs), self.sumabs)
+                        self.nearest, self.mode, float(max_abs), self.sumabs, float(wet_abs),
+                        float(keep_abs), np.zeros(len(self.indices)))
         self.dry = self.mode == 3
 
     def interpolate(self, f):
