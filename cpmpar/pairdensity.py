@@ -23,6 +23,20 @@ Two forms are provided:
                 rho_ij = t rho_i + (1 - t) rho_j.  Where the line is ill-defined or the
                 signs disagree, the arithmetic mean is used.
 
+``hybrid``      (the default) nearest cross-phase pairs, closer than ``pair_dist``, cross
+                the interface at their midpoint (rho_ij = (rho_i + rho_j)/2, exact on a
+                lattice, since the interface lies half-way between neighbouring rows), and
+                farther pairs at the local interface line as in ``segment``.  The crossing of
+                a nearest pair then moves with the two particles: with ``segment`` it follows
+                a line fitted through the midpoints of the whole stencil, so when neighbouring
+                columns of the interface move up and down in turn (the grid-scale mode) the
+                line stays put while the particles move, the pair densities change with the
+                displacement, and that feedback makes the interface statically unstable: the
+                linearised step of two-layer still water (docs/two_phase.md) has a real
+                eigenvalue growing at 9.0 /s (pair-form gradient) or 3.6 /s (same-phase
+                gradient) at l0 = 0.01 m; with ``hybrid`` 1.1 /s and 0.35 /s, as with pair
+                densities frozen at their equilibrium values.
+
 Same-phase pairs always use the arithmetic mean (exact when the densities are equal), so a
 particle whose stencil lies in one phase gets exactly the single-phase operator.
 
@@ -31,7 +45,7 @@ No MPI, no files.  2D kernels (the 3D plane fit is not written yet).
 import numpy as np
 from numba import njit
 
-FORMS = ("arithmetic", "segment")
+FORMS = ("arithmetic", "segment", "hybrid")
 
 
 @njit(cache=True)
@@ -43,7 +57,7 @@ def _arithmetic(start, end, indices, qidx, rho, out):
 
 
 @njit(cache=True)
-def _segment(start, end, indices, qidx, x, rho, phase, pair_dist2, out, nfit):
+def _segment(start, end, indices, qidx, x, rho, phase, pair_dist2, out, nfit, near_mid):
     d = x.shape[1]
     maxn = 0
     for q in range(qidx.shape[0]):
@@ -148,6 +162,12 @@ def _segment(start, end, indices, qidx, x, rho, phase, pair_dist2, out, nfit):
             j = indices[t]
             if phase[j] == phase[i]:
                 continue
+            if near_mid:
+                rr = 0.0
+                for k in range(d):
+                    rr += (x[j, k] - x[i, k]) ** 2
+                if rr < pair_dist2:
+                    continue   # nearest pair: crossing at the midpoint (Lagrangian)
             dj = (x[j, 0] - cx) * nx + (x[j, 1] - cy) * ny
             # consistent sides: heavier particle on the positive side
             heavy_i = rho[i] > rho[j]
@@ -163,16 +183,16 @@ def pair_density(stencils, rho, form="arithmetic", x=None, phase=None, pair_dist
     ----------
     stencils : cpmpar.operators.Stencils
     rho : (N,) densities, kg/m^3
-    form : "arithmetic" (seed Eq. 4) or "segment" (segment-averaged, see module docstring)
-    x, phase : positions (N, dim) and phase ids (N,), needed by "segment"
-    pair_dist : cross-phase pairs closer than this give interface midpoints (m);
-                1.5 l0 is a good value.
+    form : "arithmetic" (seed Eq. 4), "segment" or "hybrid" (see the module docstring)
+    x, phase : positions (N, dim) and phase ids (N,), needed by "segment" and "hybrid"
+    pair_dist : cross-phase pairs closer than this give interface midpoints (m), and with
+                "hybrid" are the pairs that cross at their midpoint; 1.5 l0 is a good value.
 
     Returns
     -------
     rho_pair : array of the stencil arrays' capacity (unused slots undefined)
     nfit : (M,) number of midpoints of each row's interface fit (0 = one-phase row);
-           only with form "segment", else None
+           only with "segment" and "hybrid", else None
     """
     st = stencils
     out = np.empty(len(st.indices))
@@ -180,13 +200,14 @@ def pair_density(stencils, rho, form="arithmetic", x=None, phase=None, pair_dist
     if form == "arithmetic":
         _arithmetic(st.start, st.end, st.indices, st.qidx, rho, out)
         return out, None
-    if form == "segment":
+    if form in ("segment", "hybrid"):
         if x is None or phase is None or pair_dist is None:
-            raise ValueError("pair density 'segment' needs x, phase and pair_dist")
+            raise ValueError(f"pair density {form!r} needs x, phase and pair_dist")
         if x.shape[1] != 2:
-            raise NotImplementedError("segment pair density is written for 2D")
+            raise NotImplementedError(f"{form} pair density is written for 2D")
         nfit = np.zeros(len(st.qidx), np.int64)
         _segment(st.start, st.end, st.indices, st.qidx, np.ascontiguousarray(x, np.float64),
-                 rho, np.ascontiguousarray(phase), float(pair_dist) ** 2, out, nfit)
+                 rho, np.ascontiguousarray(phase), float(pair_dist) ** 2, out, nfit,
+                 form == "hybrid")
         return out, nfit
     raise ValueError(f"pair density form {form!r}: valid are {FORMS}")

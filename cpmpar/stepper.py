@@ -46,6 +46,7 @@ from .physics.probes import elevation, sample_pressure
 HALO_FIELDS = ("gid", "x", "u", "rho", "phase", "kind", "comp", "row")
 MAX_EXTRAPOLATION = 2.0   # sum |weights| beyond which a mirror point is outside the fluid
 MAX_PHASE_EXTRAPOLATION = 6.0   # largest one-sided phase fit kept at an interface (walls)
+POCKET_REACH = 2.0   # water closer than this many r_e to compressible air is not free surface
 
 
 class Timers:
@@ -297,9 +298,18 @@ class Stepper:
         # can produce pressure spikes; below numerics.surface_positivity treat it as surface
         if num.surface_positivity > 0:
             splash |= st.laplacian_positivity() < num.surface_positivity
-        # compressible air is a free surface only where it is clearly exposed (vented)
-        exposed = (nl < num.surface_beta * self.n0_a) & (asym > num.surface_asym)
-        dirichlet = np.where(comp_F, exposed | splash, surface | splash)
+        # compressible air is never a Dirichlet row: its rows keep the gas-law diagonal, so a
+        # sparse or one-sided stencil (air pulled away from the water, a corner) is still a
+        # well-posed row, while p = 0 inside a pressurised pocket would be a pressure sink
+        # (it stopped the connected tank at 1.9 s).  For the same reason water within
+        # POCKET_REACH of compressible air (next to it, or beside a gap the air has opened)
+        # is never a surface row.
+        near_comp = np.zeros(len(F), bool)
+        if np.any(ps["comp"] == 1):
+            ip, _ = grid.query(x[F], POCKET_REACH * self.r_e, self_idx=F,
+                               active=fluid_all & (ps["comp"] == 1))
+            near_comp = np.diff(ip) > 0
+        dirichlet = (surface | splash) & ~comp_F & ~near_comp
 
         rho_F = ps["rho"][F]
         fl_b = np.zeros(len(F))

@@ -185,6 +185,42 @@ def test_segment_pair_density_is_exact_segment_mean():
         assert np.allclose(ra[pos], 0.5 * (rho[i] + rho[j]), rtol=1e-15)
 
 
+def test_hybrid_pair_density_exact_on_lattice_and_lagrangian():
+    """The hybrid form equals the exact segment mean on the lattice (nearest pairs cross at
+    their midpoint, which is where y = 0 cuts them).  Then the grid-scale interface mode is
+    imposed: each column of the two rows next to the interface moves up or down by
+    eta = 0.05 l0 in turn, both particles of a column together.  The pair of a column's
+    water and air particle moves rigidly, so its crossing and pair density should not change:
+    with 'hybrid' it does not (the crossing is its midpoint), while 'segment', whose crossing
+    follows a line fitted through the whole stencil, changes it by several per cent; that
+    feedback is what made the interface statically unstable (docs/two_phase.md)."""
+    x, phase, rho, p, row = two_layer(0.0)
+    q = np.flatnonzero((row >= -4) & (row < 4) & (x[:, 0] > 0.1) & (x[:, 0] < 0.5))
+    st = Stencils(x, q, CellGrid(x, 3.1 * L0), 2.1 * L0, 3.1 * L0)
+    rs, _ = pair_density(st, rho, "segment", x=x, phase=phase, pair_dist=1.5 * L0)
+    rh, _ = pair_density(st, rho, "hybrid", x=x, phase=phase, pair_dist=1.5 * L0)
+    rows, pos = st.row_of()
+    assert np.max(np.abs(rh[pos] - rs[pos]) / rs[pos]) <= 1e-12
+    col = np.round(x[:, 0] / L0 - 0.5).astype(int)
+    y = x.copy()
+    band = (row == -1) | (row == 0)
+    y[band, 1] += np.where(col[band] % 2 == 0, 0.05, -0.05) * L0
+    st2 = Stencils(y, q, CellGrid(y, 3.1 * L0), 2.1 * L0, 3.1 * L0)
+    rows2, pos2 = st2.row_of()
+    i, j = st2.qidx[rows2], st2.indices[pos2]
+    same_col = (col[i] == col[j]) & band[i] & band[j] & (phase[i] != phase[j])
+    assert same_col.sum() >= 40
+    half = 0.5 * (RHO_W + RHO_A)
+    out = {}
+    for form in ("hybrid", "segment"):
+        rp, _ = pair_density(st2, rho, form, x=y, phase=phase, pair_dist=1.5 * L0)
+        out[form] = float(np.max(np.abs(rp[pos2][same_col] / half - 1)))
+    report(f"column pairs moved rigidly by +-0.05 l0: change of rho_ij hybrid "
+           f"{out['hybrid']:.1e}, segment {out['segment']:.1e}")
+    assert out["hybrid"] <= 1e-12
+    assert out["segment"] > 0.01
+
+
 def test_uniform_density_reduces_to_single_phase():
     """With one density both forms give the single-phase operators divided by rho."""
     x, phase, rho, p, row = two_layer(0.1, seed=3)
@@ -193,11 +229,11 @@ def test_uniform_density_reduces_to_single_phase():
     q = np.arange(0, len(x), 7)
     st = Stencils(x, q, CellGrid(x, 3.1 * L0), 2.1 * L0, 3.1 * L0)
     f = np.sin(20 * x[:, 0]) * x[:, 1]
-    for form in ("arithmetic", "segment"):
+    for form in ("arithmetic", "segment", "hybrid"):
         rp, nfit = pair_density(st, rho, form, x=x, phase=phase, pair_dist=1.5 * L0)
         assert np.allclose(st.grad(f, rp), st.grad(f) / RHO_W, rtol=1e-13, atol=1e-18)
         assert np.allclose(st.laplacian(f, rp), st.laplacian(f) / RHO_W, rtol=1e-13, atol=1e-15)
-        if form == "segment":
+        if form != "arithmetic":
             assert np.all(nfit == 0)
 
 

@@ -211,15 +211,120 @@ def test_disordered_interface_equal_density_pair_form(tmp_path):
 
 
 @pytest.mark.timeout(600)
-@pytest.mark.xfail(strict=True, reason="same-phase interface gradients are unstable on "
-                   "disordered interfaces (open: issue 5, moving two-phase tanks)")
+@pytest.mark.xfail(strict=True, reason="the optional same-phase interface gradient is "
+                   "unstable on disordered interfaces")
 def test_disordered_interface_equal_density_same_phase(tmp_path):
-    """The same test with the default same-phase gradient at interface rows: one-sided fits
+    """The same test with the optional same-phase gradient at interface rows: one-sided fits
     there, against the PPE's full-stencil Laplacian, amplify the disorder even at a density
-    ratio of 1 (measured: 0.044 m/s after one step, 0.8 m/s at 0.3 s).  This is the instability
-    that stops every swaying or rolling two-phase tank."""
+    ratio of 1 (measured: 0.044 m/s after one step, 0.8 m/s at 0.3 s).  This is why the pair
+    form (seed Eq. 4) is the default."""
     first, last = _disordered_equal_density(tmp_path, "same_phase")
     assert last < 0.6 * first, (first, last)
+
+
+# ------------------------------------------------------------------------------------------
+LINEARISED = ["scene.spacing=0.01", "numerics.shifting=false", "numerics.collision=false",
+              "numerics.source=divergence", "physics.viscosity=false", "numerics.wall_clearance=0",
+              "numerics.gradient_min=false", "solver.rtol=1e-13"]
+
+
+def _growth_rates(overrides):
+    """Growth rates ln|lambda| / dt (1/s, largest first) of the eigenvalues of one time step
+    of the two-layer box (l0 = 0.01 m, ratio 1000) linearised about its rest state: the
+    Jacobian of (x, u) -> (x', u') by central differences.  The non-smooth stabilisers
+    (shifting, collision, wall clearance, the compression-only density term, the MPS minimum)
+    are off, so the step is a smooth map."""
+    from mpi4py import MPI
+    sc = scene.load(os.path.join(SCENES, "two_layer.toml"), overrides=LINEARISED + overrides)
+    st = Stepper(sc, MPI.COMM_SELF)
+    ps = st.ps
+    F = np.flatnonzero(ps["kind"][: ps.n_own] == FLUID)
+    saved = {k: ps[k].copy() for k in ("p", "rho", "phase")}
+    z0 = np.r_[ps["x"][F].ravel(), ps["u"][F].ravel()]
+    m = len(z0)
+
+    def step(z):
+        ps["x"][F] = z[: m // 2].reshape(-1, 2)
+        ps["u"][F] = z[m // 2:].reshape(-1, 2)
+        for k, v in saved.items():
+            ps[k][:] = v
+        st.step(0.0, sc.time.dt)
+        return np.r_[ps["x"][F].ravel(), ps["u"][F].ravel()]
+
+    J = np.empty((m, m))
+    for k in range(m):
+        e = 1e-9 if k < m // 2 else 1e-6
+        zp, zm = z0.copy(), z0.copy()
+        zp[k] += e
+        zm[k] -= e
+        J[:, k] = (step(zp) - step(zm)) / (2 * e)
+    st.destroy()
+    return np.sort(np.log(np.abs(np.linalg.eigvals(J))) / sc.time.dt)[::-1]
+
+
+@pytest.mark.timeout(600)
+def test_linearised_two_layer_step_is_stable():
+    """Light over heavy is a stable stratification: no eigenvalue of the linearised step may
+    grow fast.  With the default pair densities ('hybrid': nearest pairs cross at their
+    midpoint) the largest rate is 1.1 /s at l0 = 0.01 m (t sqrt(g/h) = 20 takes 2 s); with
+    'segment' (all crossings from a fitted line) a real eigenvalue grows at 9.0 /s, the
+    grid-scale interface mode (neighbouring columns up and down in turn) that stopped every
+    moving two-phase tank."""
+    default = _growth_rates([])
+    segment = _growth_rates(["numerics.pair_density=segment"])
+    from conftest import report
+    report(f"linearised two-layer step, largest growth rates (1/s): default {default[:3].round(2)}, "
+           f"segment pair density {segment[:3].round(2)}")
+    assert default[0] < 2.0, default[:3]
+    assert segment[0] > 5.0, segment[:3]
+
+
+@pytest.mark.timeout(600)
+def test_disordered_two_layer_relaxes():
+    """Density ratio 1000, both layers jittered by +-0.1 l0, at rest, default numerics: the
+    first projection sets the particles moving (max|u| 0.022 m/s) and after 1 s they have
+    slowed (measured 0.014 m/s); with the earlier defaults (segment pair density, same-phase
+    interface gradient) the run blew up at 0.18 s."""
+    from mpi4py import MPI
+    import tempfile
+    src = open(os.path.join(SCENES, "two_layer.toml")).read()
+    for box in ("[[0.0, 0.0], [0.1, 0.1]]", "[[0.0, 0.1], [0.1, 0.2]]"):
+        src = src.replace(f"box = {box}", f"box = {box}\njitter = 0.1")
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "jitter.toml")
+        open(path, "w").write(src)
+        sc = scene.load(path, overrides=["scene.spacing=0.01"])
+    st = Stepper(sc, MPI.COMM_SELF)
+    t, first = 0.0, None
+    for k in range(1000):
+        st.step(t, sc.time.dt)
+        t += sc.time.dt
+        first = first or st.max_speed()
+    last = st.max_speed()
+    st.destroy()
+    assert last < first, (first, last)
+
+
+@pytest.mark.timeout(600)
+def test_swaying_two_layer_box_stays_bounded():
+    """A hard case: the closed two-layer box (ratio 1000, l0 = 0.01 m) swayed by 5 mm at a
+    period of 0.5 s (ramped over 0.25 s), close to its first sloshing period (0.36 s), for
+    1.5 s.  It must run through, with no particle leaving the tank, and the fluid's speed
+    relative to the tank must stay below 0.6 m/s = 0.6 sqrt(g h) (the same sway of the water
+    alone, with a free surface, gives 0.3 m/s; measured here 0.35 m/s).  With the earlier
+    defaults the pressure matrix became singular at 0.41 s."""
+    from mpi4py import MPI
+    from cpmpar import geometry
+    sc, st, t, _ = _run(os.path.join(SCENES, "two_layer.toml"),
+                        ["scene.spacing=0.01", "motion.type=sway", "motion.amplitude=0.005",
+                         "motion.period=0.5", "motion.ramp=0.25", "time.end=1.5"], MPI.COMM_SELF)
+    f = _fluid(st)
+    mst = st.motion.state(t)
+    v, _ = st.motion.kinematics(f["x"], t, mst)
+    rel = np.sqrt(((f["u"] - v) ** 2).sum(axis=1)).max()
+    xt = st.motion.to_tank(f["x"], t, mst)
+    assert np.all(geometry.points_in_polygon(xt, sc.walls[0].polygon))
+    assert rel < 0.6, rel
 
 
 # ------------------------------------------------------------------------------------------

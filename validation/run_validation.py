@@ -680,7 +680,8 @@ def case_two_layer(ctx):
     h = 0.1
     vref = math.sqrt(G * h)
     base = ["output.fields_every=0"] + (["scene.spacing=0.01", "time.end=0.3"] if ctx.quick else [])
-    combos = [(pd, ig) for pd in ("segment", "arithmetic") for ig in ("same_phase", "pair")]
+    combos = [("hybrid", "pair"), ("hybrid", "same_phase"), ("segment", "same_phase"),
+              ("segment", "pair"), ("arithmetic", "same_phase"), ("arithmetic", "pair")]
     from cpmpar import scene as scene_mod
     sc = scene_mod.load(os.path.join(SCENES, "two_layer.toml"))
     dens = {ph.name: ph.density for ph in sc.phases}
@@ -742,10 +743,12 @@ def case_two_layer(ctx):
     md = f"""Two-layer still water, `scenes/two_layer.toml`: closed 0.1 x 0.2 m box, water h = 0.1 m
 under air 0.1 m (rho_w = {rho_w:g}, rho_a = {rho_a:g} kg/m^3: density ratio {rho_w / rho_a:.0f}; both
 incompressible), l0 = h/20, dt = 1e-3 s, to
-t sqrt(g/h) = 20, serial.  The 2 x 2 table of `numerics.pair_density` (segment: density averaged
-along the pair's segment; arithmetic: the seed's Eq. 4 mean) and `numerics.interface_gradient`
-(same_phase: grad p / rho from same-phase neighbours at interface rows; pair: the pair-density
-form over all neighbours).  The default is segment + same_phase.  Pressure error: max over the
+t sqrt(g/h) = 20, serial.  The table of `numerics.pair_density` (hybrid: nearest cross-phase
+pairs at their mean, farther ones averaged along the segment to a fitted interface line; segment:
+every cross-phase pair along its segment; arithmetic: the seed's Eq. 4 mean) and
+`numerics.interface_gradient` (pair: the pair-density form of seed Eq. 4 over all neighbours;
+same_phase: grad p / rho from same-phase neighbours at interface rows).  The default is
+hybrid + pair ([two_phase.md](two_phase.md) has the stability analysis).  Pressure error: max over the
 fluid of \\|p - p_exact - c\\| / (rho_w g h) at the end, p_exact piecewise linear (slope rho_a g
 above the interface, rho_w g below), c the median offset (the closed box's gauge constant).
 Interface flatness: peak-to-peak height of the top water row and of the bottom air row, in l0.
@@ -762,7 +765,7 @@ flatness < 0.1 l0.  The operator-level errors of the two pair densities are in
     measured = "; ".join(f"{r['pd'][:3]}/{r['ig'][:4]}: {'pass' if r['ok'] else 'fail'}"
                          + ("" if r["t_exceed"] is None else f" (>1e-3 at t={r['t_exceed']:.3g})")
                          for r in runs)
-    return dict(criterion="default (segment, same_phase): max|u| < 1e-3 sqrt(gh), p err < 1 %, flat < 0.1 l0",
+    return dict(criterion="default (hybrid, pair): max|u| < 1e-3 sqrt(gh), p err < 1 %, flat < 0.1 l0",
                 measured=measured, passed=bool(default["ok"]), ranks=1, wall_s=total_wall(runs), figure=rel,
                 runs=[run_info(r) for r in runs], section=md,
                 numbers={f"{r['pd']}/{r['ig']}": dict(u_w=r["u_w"], u_a=r["u_a"], t_exceed=r["t_exceed"],
