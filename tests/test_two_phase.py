@@ -283,8 +283,9 @@ def test_linearised_two_layer_step_is_stable():
 def test_disordered_two_layer_relaxes():
     """Density ratio 1000, both layers jittered by +-0.1 l0, at rest, default numerics: the
     first projection sets the particles moving (max|u| 0.022 m/s) and after 1 s they have
-    slowed (measured 0.014 m/s); with the earlier defaults (segment pair density, same-phase
-    interface gradient) the run blew up at 0.18 s."""
+    slowed (measured 0.0125 m/s); with the earlier defaults (segment pair density, same-phase
+    interface gradient) the run blew up at 0.18 s.  Not yet stable for long: from 1.2 s the
+    air next to the interface picks up again (0.09 m/s at 1.8 s; docs/two_phase.md)."""
     from mpi4py import MPI
     import tempfile
     src = open(os.path.join(SCENES, "two_layer.toml")).read()
