@@ -457,8 +457,11 @@ class Stepper:
                 x_new = x_new + dx
                 self.stats["close_pairs"] += npairs
         if num.wall_clearance > 0 and len(F):
-            # inelastic particle-wall collision for fluid the flow carries onto a wall
-            near = st.has_kind_neighbour(kind, FLUID, invert=True)
+            # inelastic particle-wall collision for fluid the flow carries onto a wall.  Every
+            # fluid particle is checked: a splash particle flying at a dry wall (above the
+            # free surface) has no wall particle in its stencil, and it left the rolling
+            # spheric10 tank through its top corner at 4 m/s before this was done
+            near = np.ones(len(F), bool)
             if np.any(near):
                 tn = self.motion.to_tank(x_new[near], tn1, mst)
                 vwn, _ = self.motion.kinematics(x_new[near], tn1, mst)

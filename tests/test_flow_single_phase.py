@@ -634,3 +634,50 @@ def test_driver_dambreak_outputs(tmp_path):
     s = summary(out)
     report(f"driver: {c.stdout.strip()}; {len(t)} probe rows, status {s['status']}")
     assert len(t) == 5 and s["steps"] == 5 and s["status"] == "completed"
+
+
+# ---------------------------------------------------------------------------------------
+@pytest.mark.timeout(300)
+def test_splash_particle_stays_inside_at_a_dry_wall(tmp_path):
+    """A splash particle thrown at the ceiling, far above the water, meets only dry wall
+    particles, which are left out of its stencil: the wall clearance must still stop it.
+    One particle starts 0.04 m under the ceiling of a 0.2 m box at 3 m/s upwards (it would
+    reach the ceiling in 13 ms and, ballistically, pass y = 0.2 + 0.1 m in 50 ms); after 50
+    steps of 1 ms every particle is inside the tank and at least 0.35 l0 (the clearance) from
+    its walls, and the count is unchanged.  Before every fluid particle was checked, such
+    particles left the rolling spheric10 tank through its top corner at 4 m/s."""
+    src = """
+[scene]
+name = "ceiling"
+dim = 2
+spacing = 0.01
+[time]
+end = 0.05
+dt = 1e-3
+[physics]
+gravity = [0.0, -9.81]
+viscosity = false
+[[wall]]
+polygon = [[0.0, 0.0], [0.2, 0.0], [0.2, 0.2], [0.0, 0.2]]
+[[fluid]]
+phase = "water"
+box = [[0.0, 0.0], [0.2, 0.05]]
+[[fluid]]
+phase = "water"
+box = [[0.1, 0.15], [0.11, 0.16]]
+velocity = [0.0, 3.0]
+"""
+    path = tmp_path / "ceiling.toml"
+    path.write_text(src)
+    from mpi4py import MPI
+    sc = scene_mod.load(str(path))
+    st = Stepper(sc, MPI.COMM_SELF)
+    n0 = st.counts()["water"]
+    run_fixed(st, 1e-3, 50)
+    gid, x, u = fluid_state(st)
+    assert len(gid) == n0
+    from cpmpar.physics.walls import _polygon_signed_distance
+    d, _ = _polygon_signed_distance(np.ascontiguousarray(x), np.asarray(sc.walls[0].polygon, float))
+    assert outside_tank(st, x, 0.05) == 0
+    assert d.min() >= 0.35 * sc.l0 * (1 - 1e-9), d.min()
+    st.destroy()
