@@ -269,7 +269,7 @@ def source_state():
     dirty = git("status", "--porcelain", "--", "cpmpar", "scenes").splitlines()
     diff = git("diff", "HEAD", "--", "cpmpar", "scenes")
     return {"commit": git("rev-parse", "--short=10", "HEAD"),
-            "modified": [l[3:] for l in dirty],
+            "modified": [l.split(maxsplit=1)[-1] for l in dirty if l.strip()],
             "diff_sha": hashlib.sha256(diff.encode()).hexdigest()[:12] if diff else None}
 
 
