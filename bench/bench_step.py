@@ -7,6 +7,7 @@ Run::
     python bench/bench_step.py --sizes 2e4 --steps 5            # fewer steps
     python bench/bench_step.py --set solver.reuse_pc=5          # any scene override
     python bench/bench_step.py --kernels                        # + neighbour/coefficient kernels
+    python bench/bench_step.py --scene scenes/slosh_connected.toml --spacing 0.005 --dt 5e-4
 
 The scene is scenes/dambreak.toml (Martin & Moyce column a x 2a, a = 0.1 m, in a 1.0 x 0.3 m
 tank) at the spacing of each size in :data:`SIZES` (particle count = water + wall + dummy),
@@ -316,8 +317,13 @@ def main(argv=None):
                     help="also time the neighbour/coefficient kernels (serial)")
     ap.add_argument("--ppe-sign", action="store_true",
                     help="also solve one step's PPE with the fluid rows' sign flipped")
+    ap.add_argument("--scene", default=None,
+                    help="scene file relative to the repository (default scenes/dambreak.toml)")
     ap.add_argument("--out", help="also write the result dict (JSON) to this file")
     args, petsc_args = ap.parse_known_args(argv)
+    global SCENE
+    if args.scene:
+        SCENE = os.path.join(ROOT, args.scene)
     cenv.set_petsc_argv(petsc_args)
     from mpi4py import MPI
     comm = MPI.COMM_WORLD

@@ -38,7 +38,7 @@ ROOT = os.path.dirname(HERE)
 PY = sys.executable
 MPIRUN = os.environ.get("MPIRUN", "mpirun --oversubscribe")
 NP = int(os.environ.get("NP", "2"))
-PARTS = ("io", "parallel", "step")
+PARTS = ("io", "parallel", "step", "connected")
 STEP_PHASES = ("migrate", "predict", "halo", "neighbours", "viscous", "density",
                "ppe_assembly", "amg_setup", "ksp_solve", "correct", "probes")
 PAR_PHASES = ("migrate", "halo", "stencils", "assembly", "mat", "setup", "solve", "update")
@@ -75,6 +75,13 @@ def jobs(quick):
         # the 2-rank step again with waiting ranks yielding their core (contention check)
         out.append(("step", f"{NP}_yield", NP, "bench_step.py", ["--sizes", "1e5", "--steps",
                                                                 "10"], 600))
+    # the seed's connected tank at its resolution (l0 = 0.005 m, dt = 5e-4 s): the cost of a
+    # physical second, from the first steps of the rolling run
+    con = (["--spacing", "0.01", "--dt", "1e-3", "--steps", "10"] if quick
+           else ["--spacing", "0.005", "--dt", "5e-4", "--steps", "40"])
+    for r in (1, NP):
+        out.append(("connected", str(r), r, "bench_step.py",
+                    ["--scene", "scenes/slosh_connected.toml", "--warmup", "3"] + con, 900))
     return out
 
 
@@ -352,6 +359,26 @@ def tables(R):
         out.append(("AMG hierarchy re-use (manufactured problem, small motion per step)",
                     ["N", "ranks", "mode", "its", "reused", "setup s", "solve s", "total s"],
                     rows))
+    rows = []
+    for key, res in sorted(R.get("connected", {}).items()):
+        for c in res.get("cases", []):
+            ph = c["phases_max_s"]
+            tot = sum(ph.values()) or 1.0
+            top = sorted(ph, key=ph.get, reverse=True)[:3]
+            per_step = c["wall_s"] / c["steps"]
+            per_s = per_step / c["dt"]
+            rows.append([c["spacing"], c["particles"], c["ranks"], f"{c['dt']:g}", c["steps"],
+                         f"{per_step:.3f}", f"{per_s:.0f}", f"{5 * per_s / 60:.1f}",
+                         "yes" if (5 * per_s / 60 <= 20 and c["ranks"] == 2) else
+                         ("-" if c["ranks"] != 2 else "no"),
+                         ", ".join(f"{k} {ph[k] / tot:.0%}" for k in top),
+                         f"{min(c['its'])}-{max(c['its'])}", lstr("connected", key)])
+    if rows:
+        out.append(("Connected tank (scenes/slosh_connected.toml, rolling, from t = 0): cost of "
+                    "physical time",
+                    ["l0 m", "N", "ranks", "dt s", "timed steps", "wall s/step",
+                     "wall s per physical s", "5 s run (min)", "<= 20 min on 2 cores",
+                     "biggest phases", "its", "load"], rows))
     io = R.get("io", {})
     rows = []
     for key, res in sorted(io.items()):
