@@ -425,12 +425,12 @@ class Stepper:
                 rp1, _ = pair_density(st1, ps["rho"], "arithmetic")
                 grad[sfr] = st1.grad(p_grad, rp1)
         if num.interface_gradient == "same_phase" and len(F) and len(self.ph_rho) > 1:
-            # Rows next to another phase take grad p / rho from their own phase's particles
-            # only (quadratic fit, own density).  The pressure is continuous, so the coupling
-            # across the interface is carried by the PPE (pair densities, seed Eq. 5); with
-            # the pair-density gradient of seed Eq. 4 over both phases the grid-scale
-            # interface mode (neighbouring columns moving up and down in turn) is amplified
-            # under gravity at density ratios >= 2 (docs/validation.md, two-layer still water).
+            # Optional: rows next to another phase take grad p / rho from their own phase's
+            # particles only (quadratic fit, own density); the PPE still couples the phases
+            # through the pair densities.  This one-sided fit does not resolve the grid-scale
+            # interface mode (used by scenes/piston.toml, whose heavy-over-light column would
+            # otherwise break up), but it is unstable on disordered interfaces, so the default
+            # is the pair form of seed Eq. 4 above (docs/two_phase.md).
             for q_ph in np.unique(phase_F):
                 rows = np.flatnonzero((phase_F == q_ph)
                                       & st.has_kind_neighbour(ps["phase"], q_ph, invert=True))
