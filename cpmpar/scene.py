@@ -131,6 +131,8 @@ SCHEMA = {
         "wall_clearance": F(NUM, 0.35, lambda v: None if 0 <= v < 0.5 else "must be in [0, 0.5)",
                             doc="fluid kept this far (fraction of l0) inside the walls (0: off)"),
         "dummy_layers": F(INT, 0, _nonneg, doc="boundary layers (0: enough for full stencils)"),
+        "wall_ghosts": F(STR, "shared", _choice("shared", "per_phase"),
+                         doc="wall particles at a water/air contact line: one ghost pressure for both phases (shared), or a second one for the other phase so each fluid row sees its own phase's ghost (per_phase; two phases)"),
     },
     "solver": {
         "rtol": F(NUM, 1e-8, _frac, doc="KSP relative tolerance"),
@@ -264,6 +266,7 @@ class NumericsCfg:
     collision_distance: float
     wall_clearance: float
     dummy_layers: int
+    wall_ghosts: str = "shared"
 
 
 @dataclass(frozen=True)

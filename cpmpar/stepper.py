@@ -137,6 +137,10 @@ class Stepper:
         md = np.linalg.norm(mirror, axis=1).max() if len(mirror) else 0.0
         md = allmax(comm, float(md))
         self.halo_radius = (md + self.r_max) * (1 + 1e-9)
+        # per-phase wall ghosts: the halo walls' own mirror fits must be local too
+        self.ghosts = (self.scene.numerics.wall_ghosts == "per_phase" and len(self.ph_rho) == 2)
+        if self.ghosts:
+            self.halo_radius += self.r_e
 
     def _order(self):
         """Owned particles in global-id order: a deterministic local order, so a restart on
@@ -220,7 +224,8 @@ class Stepper:
         # 3. halo ------------------------------------------------------------------------
         offset = exscan(comm, n)
         ps["row"] = offset + np.arange(n, dtype=np.int64)
-        plan = self.exchange.build_halo(ps, self.decomp, self.halo_radius + margin, HALO_FIELDS)
+        fields = HALO_FIELDS + (("mt", "nt") if self.ghosts else ())
+        plan = self.exchange.build_halo(ps, self.decomp, self.halo_radius + margin, fields)
         T.lap("halo")
 
         # 4. stencils --------------------------------------------------------------------
@@ -265,6 +270,22 @@ class Stepper:
         active = ps["active"]
         st = Stencils(x, F, grid, self.r_e, self.r_max, num.weight, num.cond_tol, key=gid,
                       active=active)
+        gh = gp = None
+        if self.ghosts and len(F):
+            # second ghosts of the contact-line walls, for every local wall (owned and halo)
+            Bl = np.flatnonzero(kind != FLUID)
+            if len(Bl):
+                vl, al = self.motion.kinematics(x[Bl], tn1, mst)
+                xml = self.motion.to_inertial(ps["mt"][Bl], tn1, mst) + dt * dt * (self.g - al)
+                gh = walls.PhaseGhosts(x, Bl, xml, self.motion.rotate(ps["nt"][Bl], tn1, mst),
+                                       vl - dt * al, al, grid, fluid_all & active,
+                                       ps["phase"], self.ph_rho, self.g, self.r_max,
+                                       num.cond_tol, dt)
+                gp = gh.pairs(st, ps["phase"][F])
+                if len(gp[0]) == 0:
+                    gh = gp = None
+                else:
+                    self.stats["ghost_pairs"] += len(gp[0])
         T.lap("neighbours")
 
         # 5. viscous ---------------------------------------------------------------------
@@ -312,6 +333,12 @@ class Stepper:
         dirichlet = (surface | splash) & ~comp_F & ~near_comp
 
         rho_F = ps["rho"][F]
+        divu = st.divergence(ps["us"])
+        if gh is not None:
+            # pairs with a per-phase wall ghost difference against the ghost's velocity
+            r_, t_, j_, k_ = gp
+            du = gh.velocity(ps["u"])[k_] - ps["us"][j_]
+            np.add.at(divu, r_, np.sum(st.coef[t_, :self.dim] * du, axis=1))
         fl_b = np.zeros(len(F))
         fl_K = np.zeros(len(F))
         inc = ~comp_F
@@ -322,7 +349,7 @@ class Stepper:
                 nds, _, _ = dens.number_density(st, x, self.r_n, "mps")
                 src_d = (1.0 - nds[inc] / self.n0_w) / self.kappa_w / (dt * dt)
             if num.source != "density":
-                src_v = st.divergence(ps["us"])[inc] / dt
+                src_v = divu[inc] / dt
             if num.source == "density":
                 fl_b[inc] = src_d
             elif num.source == "divergence":
@@ -339,7 +366,7 @@ class Stepper:
                 rho_star = dens.intermediate_density(self.ph_rho0[pidx], na[comp_F], self.n0_a, self.kappa_a)
             else:
                 # Lagrangian continuity over the predictor: rho* = rho^n (1 - dt div u*)
-                rho_star = rho_F[comp_F] * (1.0 - dt * st.divergence(ps["us"])[comp_F])
+                rho_star = rho_F[comp_F] * (1.0 - dt * divu[comp_F])
             if num.linearisation == "initial":
                 rho_r, p_r = self.ph_rho0[pidx], self.ph_p0[pidx]
             else:
@@ -358,6 +385,8 @@ class Stepper:
         # 7. assemble --------------------------------------------------------------------
         rp, _ = pair_density(st, ps["rho"], num.pair_density, x=x, phase=ps["phase"],
                              pair_dist=1.5 * self.l0)
+        if gh is not None:
+            rp[gp[1]] = gh.rho[gp[3]]   # the ghost is of the row's own phase
         # an enclosed incompressible fluid (no free surface, no dry wall, no compressible
         # air) fixes the pressure only up to a constant: pin the fluid particle of lowest
         # global id to its previous pressure (deterministic on any rank count)
@@ -391,6 +420,9 @@ class Stepper:
             bnd_rhs = np.zeros(0)
         indptr, cols, vals, rhs = ppe.assemble(n, ps["row"], fluid_rows, st, rp, fl_type, fl_b,
                                                fl_K, fl_scale, p_surf, bnd_rows, mir, bnd_rhs)
+        if gh is not None:
+            indptr, cols, vals, rhs = self._eliminate_ghosts(indptr, cols, vals, rhs, n, F, st,
+                                                             rp, fl_type, fl_scale, gh, gp)
         T.lap("ppe_assembly")
 
         # 8. solve -----------------------------------------------------------------------
@@ -417,6 +449,12 @@ class Stepper:
             heavy = int(np.argmax(self.ph_rho))
             use_min = (phase_F == heavy) & ~st.has_kind_neighbour(ps["phase"], heavy, invert=True)
         grad = st.grad(p_grad, rp, minimum=use_min, x=x, gravity=self.g, rho=ps["rho"])
+        if gh is not None:
+            # the rows' differences against a wall particle of the other phase are taken
+            # against its ghost of the row's phase instead
+            r_, t_, j_, k_ = gp
+            dp = (gh.pressure(p_grad)[k_] - p_grad[j_]) / gh.rho[k_]
+            np.add.at(grad, r_, st.coef[t_, :self.dim] * dp[:, None])
         if num.surface_gradient == "linear":
             sfr = np.flatnonzero(surface_rows & (st.level < 2))
             if len(sfr):
@@ -504,6 +542,31 @@ class Stepper:
         self.stats["its_sum"] += info["its"]
         self.stats["its_max"] = max(self.stats["its_max"], info["its"])
         return self.last
+
+    def _eliminate_ghosts(self, indptr, cols, vals, rhs, n, F, st, rp, fl_type, fl_scale, gh, gp):
+        """Fluid rows that use a per-phase wall ghost: the ghost's column is replaced by its
+        fit (sum_k w_k p_k, global columns) and its offset moves to the right-hand side."""
+        import scipy.sparse as sps
+        r_, t_, j_, k_ = gp
+        keep = fl_type[r_] == ppe.INTERIOR
+        r_, t_, j_, k_ = r_[keep], t_[keep], j_[keep], k_[keep]
+        row = self.ps["row"]
+        v = fl_scale[r_] * st.coef[t_, self.dim:2 * self.dim].sum(axis=1) / rp[t_]
+        nk = np.diff(gh.ptr)[k_]
+        fit = np.concatenate([np.arange(gh.ptr[k], gh.ptr[k + 1]) for k in k_]) if len(k_) \
+            else np.zeros(0, np.int64)
+        li = F[r_]
+        dr = np.concatenate([li, np.repeat(li, nk)])
+        dc = np.concatenate([row[j_], row[gh.idx[fit]]])
+        dv = np.concatenate([-v, np.repeat(v, nk) * gh.w[fit]])
+        rhs = rhs.copy()
+        np.add.at(rhs, li, -v * gh.r[k_])
+        ncol = int(max(cols.max(initial=0), dc.max(initial=0))) + 1
+        A = sps.csr_matrix((vals, cols, indptr), shape=(n, ncol))
+        A = (A + sps.csr_matrix((dv, (dr, dc)), shape=(n, ncol))).tocsr()
+        A.sum_duplicates()
+        A.sort_indices()
+        return A.indptr.astype(np.int64), A.indices.astype(np.int64), A.data, rhs
 
     # ------------------------------------------------------------------------------------
     def sample_probes(self, t, grid, mst):

@@ -272,11 +272,15 @@ def test_linearised_two_layer_step_is_stable():
     moving two-phase tank."""
     default = _growth_rates([])
     segment = _growth_rates(["numerics.pair_density=segment"])
+    ghosts = _growth_rates(["numerics.wall_ghosts=per_phase"])
     from conftest import report
     report(f"linearised two-layer step, largest growth rates (1/s): default {default[:3].round(2)}, "
-           f"segment pair density {segment[:3].round(2)}")
+           f"segment pair density {segment[:3].round(2)}, per-phase wall ghosts {ghosts[:3].round(2)}")
     assert default[0] < 2.0, default[:3]
     assert segment[0] > 5.0, segment[:3]
+    # the default's largest mode sits at the side-wall contact lines (air and water next to
+    # the wall sliding apart); a ghost of each phase at those walls removes it (0.28 /s)
+    assert ghosts[0] < 0.5, ghosts[:3]
 
 
 @pytest.mark.timeout(600)
@@ -331,14 +335,15 @@ def test_swaying_two_layer_box_stays_bounded():
 # ------------------------------------------------------------------------------------------
 @pytest.mark.mpi(min_size=2)
 @pytest.mark.timeout(300)
-def test_two_phase_rank_independence(comm):
+@pytest.mark.parametrize("extra", [[], ["numerics.wall_ghosts=per_phase"]], ids=["shared", "per_phase"])
+def test_two_phase_rank_independence(comm, extra):
     """50 steps of the two-layer box on 2 ranks equal the serial run to solver tolerance:
     with rtol 1e-12 the pressures agree within 1e-6 of rho_w g h and the velocities within
     1e-9 m/s (at the default rtol 1e-8 the residual, ~1e-8 of the 6e5 Pa initial residual,
     leaves differences of ~4e-3 Pa)."""
     from mpi4py import MPI
     path = os.path.join(SCENES, "two_layer.toml")
-    ov = ["scene.spacing=0.01", "solver.rtol=1e-12"]
+    ov = ["scene.spacing=0.01", "solver.rtol=1e-12"] + extra
     _, st2, _, _ = _run(path, ov, comm, steps=50)
     par = _gather(comm, _fluid(st2))
     ser = None
