@@ -28,6 +28,7 @@ import os
 import platform
 import re
 import signal
+import shutil
 import subprocess
 import sys
 import time
@@ -918,6 +919,18 @@ def case_connected(ctx):
         spec_txt = (cp.stdout + cp.stderr).strip()
         m = re.search(r"dominant frequency ([0-9.eE+-]+) Hz", spec_txt)
         f_dom = float(m.group(1)) if m else None
+    # snapshots at the seed's times (the nearest written fields), via `cpmpar plot`
+    snaps = []
+    seed_times = (2.00, 2.88, 3.12, 3.20, 3.68)
+    reached = [tt for tt in seed_times if tt <= r["t_reached"] + 1e-9]
+    if reached and os.path.exists(os.path.join(r["out"], "fields.h5")):
+        cp = subprocess.run([PY, "-m", "cpmpar", "plot", r["out"], "--times"] + [f"{tt:g}" for tt in reached],
+                            cwd=ROOT, env=_clean_env(), capture_output=True, text=True, timeout=600)
+        pngs = [l.strip() for l in cp.stdout.splitlines() if os.path.basename(l.strip()).startswith("phase_")]
+        for tt, src in zip(reached, sorted(pngs)):
+            dst, rel_s = ctx.fig(f"slosh_connected_t{tt:.2f}.png")
+            shutil.copyfile(src if os.path.isabs(src) else os.path.join(ROOT, src), dst)
+            snaps.append((tt, rel_s))
     # at rest
     tr, cr = rr["probes"] if rr["probes"] else (np.zeros(0), {})
     u_rest = float(rr["rec"]["umax"].max()) if len(rr["rec"].get("umax", [])) else math.nan
@@ -985,6 +998,9 @@ max\\|u\\| < 1e-2 sqrt(g d) and \\|p_pocket\\| < 1 % of rho_w g d = {0.01 * RHO_
 {'pass' if rest_ok else 'FAIL'}.
 
 ![connected tank]({rel})
+
+Snapshots at the seed's times (phases; the nearest fields written every 0.05 s):
+{chr(10).join(f"![t = {tt:.2f} s]({rs})" for tt, rs in snaps) if snaps else "not produced: the run stopped before t = 2 s"}
 """
     measured = (f"rolling: {r['status']} at t = {r['t_reached']:.3g} s"
                 + (f", f(P_A1) = {f_dom:.3f} Hz" if f_dom else "")
