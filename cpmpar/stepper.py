@@ -325,23 +325,26 @@ class Stepper:
         # (it stopped the connected tank at 1.9 s).  For the same reason water within
         # POCKET_REACH of compressible air (next to it, or beside a gap the air has opened)
         # is never a surface row.
-        near_comp = np.zeros(len(F), bool)
-        if np.any(ps["comp"] == 1):
-            ip, _ = grid.query(x[F], POCKET_REACH * self.r_e, self_idx=F,
+        dirichlet = (surface | splash) & ~comp_F
+        cand = np.flatnonzero(dirichlet)
+        if len(cand) and np.any(ps["comp"] == 1):
+            ip, _ = grid.query(x[F[cand]], POCKET_REACH * self.r_e, self_idx=F[cand],
                                active=fluid_all & (ps["comp"] == 1))
-            near_comp = np.diff(ip) > 0
-        dirichlet = (surface | splash) & ~comp_F & ~near_comp
+            dirichlet[cand[np.diff(ip) > 0]] = False
 
         rho_F = ps["rho"][F]
-        divu = st.divergence(ps["us"])
-        if gh is not None:
+        inc = ~comp_F
+        divu = None
+        if (np.any(inc) and num.source != "density") or \
+                (np.any(comp_F) and num.air_density != "number_density"):
+            divu = st.divergence(ps["us"])
+        if gh is not None and divu is not None:
             # pairs with a per-phase wall ghost difference against the ghost's velocity
             r_, t_, j_, k_ = gp
             du = gh.velocity(ps["u"])[k_] - ps["us"][j_]
             np.add.at(divu, r_, np.sum(st.coef[t_, :self.dim] * du, axis=1))
         fl_b = np.zeros(len(F))
         fl_K = np.zeros(len(F))
-        inc = ~comp_F
         # (the walls already carry the predicted free-fall offset of step 2, so the number
         # densities of the predicted configuration do not count it again)
         if np.any(inc):
@@ -499,13 +502,14 @@ class Stepper:
             # fluid particle is checked: a splash particle flying at a dry wall (above the
             # free surface) has no wall particle in its stencil, and it left the rolling
             # spheric10 tank through its top corner at 4 m/s before this was done
-            near = np.ones(len(F), bool)
-            if np.any(near):
+            clear = num.wall_clearance * self.l0
+            dist = walls.signed_distance(self.motion.to_tank(x_new, tn1, mst), sc.walls[0].polygon)
+            near = np.flatnonzero(dist < clear)
+            if len(near):
                 tn = self.motion.to_tank(x_new[near], tn1, mst)
                 vwn, _ = self.motion.kinematics(x_new[near], tn1, mst)
                 ur = self.motion.rotate_back(u_new[near] - vwn, tn1, mst)
-                tn, ur, moved = walls.enforce_clearance(tn, ur, sc.walls[0].polygon,
-                                                        num.wall_clearance * self.l0)
+                tn, ur, moved = walls.enforce_clearance(tn, ur, sc.walls[0].polygon, clear)
                 if np.any(moved):
                     x_new[near] = self.motion.to_inertial(tn, tn1, mst)
                     u_new[near] = self.motion.rotate(ur, tn1, mst) + vwn
@@ -553,8 +557,8 @@ class Stepper:
         row = self.ps["row"]
         v = fl_scale[r_] * st.coef[t_, self.dim:2 * self.dim].sum(axis=1) / rp[t_]
         nk = np.diff(gh.ptr)[k_]
-        fit = np.concatenate([np.arange(gh.ptr[k], gh.ptr[k + 1]) for k in k_]) if len(k_) \
-            else np.zeros(0, np.int64)
+        # positions of every ghost's fit entries, ghost after ghost
+        fit = np.repeat(gh.ptr[k_], nk) + np.arange(nk.sum()) - np.repeat(np.cumsum(nk) - nk, nk)
         li = F[r_]
         dr = np.concatenate([li, np.repeat(li, nk)])
         dc = np.concatenate([row[j_], row[gh.idx[fit]]])

@@ -676,8 +676,8 @@ velocity = [0.0, 3.0]
     run_fixed(st, 1e-3, 50)
     gid, x, u = fluid_state(st)
     assert len(gid) == n0
-    from cpmpar.physics.walls import _polygon_signed_distance
-    d, _ = _polygon_signed_distance(np.ascontiguousarray(x), np.asarray(sc.walls[0].polygon, float))
+    from cpmpar.physics.walls import signed_distance
+    d = signed_distance(x, sc.walls[0].polygon)
     assert outside_tank(st, x, 0.05) == 0
     assert d.min() >= 0.35 * sc.l0 * (1 - 1e-9), d.min()
     st.destroy()

@@ -372,6 +372,11 @@ def _polygon_signed_distance(pts, poly):
     return dist, nrm
 
 
+def signed_distance(pts, poly):
+    """Signed distance (m, positive inside) of tank-frame points to the wall polygon."""
+    return _polygon_signed_distance(np.ascontiguousarray(pts, float), np.asarray(poly, float))[0]
+
+
 def enforce_clearance(xt, ut_rel, poly, clearance):
     """Keep tank-frame positions ``xt`` at least ``clearance`` (m) inside the wall polygon.
 
