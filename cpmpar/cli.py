@@ -59,6 +59,8 @@ def build_parser():
     s.add_argument("out", help="run output directory")
     s.add_argument("--probe", required=True)
     s.add_argument("--after", type=float, default=0.0, help="use samples after this time, s")
+    s.add_argument("--detrend", choices=("linear", "mean"), default="linear",
+                   help="remove the least-squares line (default) or only the mean")
     pl = sub.add_parser("plot", help="PNG snapshots and probe histories of a run")
     pl.add_argument("out")
     pl.add_argument("--times", type=float, nargs="*", default=None)
@@ -103,7 +105,8 @@ def _dispatch(args, comm):
         return 0
     if args.cmd == "spectrum":
         from .post.spectrum import spectrum
-        res = _user_io(lambda: spectrum(args.out, args.probe, after=args.after))
+        res = _user_io(lambda: spectrum(args.out, args.probe, after=args.after,
+                                                     detrend=args.detrend))
         print(f"{args.probe}: dominant frequency {res['dominant_hz']:.4f} Hz "
               f"({res['n_samples']} samples after t = {args.after:g} s); "
               f"spectrum in {res.get('csv')} and {res.get('png')}")

@@ -108,3 +108,23 @@ def test_choose_at_most_12():
     assert choose(snaps[:5]) == [0, 1, 2, 3, 4]
     assert choose(snaps, times=[1.04, 1.06, 100.0]) == [10, 11, 29]
     assert choose([]) == []
+
+
+def test_spectrum_removes_a_drifting_mean(comm, tmp_path):
+    """A 6.12 Hz ringing of 150 Pa on a pressure that drifts by 3 kPa over the 1 s window
+    (the pocket pressure after an impact): the linear detrend finds 6.12 Hz within 1 %, while
+    removing only the mean leaves the drift's leakage as the largest peak, below 2 Hz."""
+    _serial(comm)
+    out = str(tmp_path)
+    t = np.arange(0.0, 1.0, 1e-3)
+    p = 3000.0 * t + 150.0 * np.sin(2 * np.pi * F0 * t)
+    with ProbeWriter(comm, out, ["P_A1"], units={"P_A1": "Pa"}) as pw:
+        for ti, pi in zip(t, p):
+            pw.append(ti, [pi])
+    lin = spectrum(out, "P_A1", write=False)["dominant_hz"]
+    mean = spectrum(out, "P_A1", write=False, detrend="mean")["dominant_hz"]
+    report(f"spectrum of a drifting ringing: linear detrend {lin:.4f} Hz, mean only {mean:.4f} Hz")
+    assert abs(lin / F0 - 1) < 0.01, lin
+    assert mean < 2.0, mean
+    with pytest.raises(ValueError, match="linear, mean"):
+        spectrum(out, "P_A1", write=False, detrend="quadratic")

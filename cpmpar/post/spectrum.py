@@ -2,8 +2,10 @@
 
 Steps: read the series (:func:`cpmpar.io.probes.read_probes`), keep ``t >= after``,
 resample linearly onto a uniform grid when the samples are not evenly spaced (probes
-written every step with a variable dt), remove the mean, apply a Hann window, zero-pad by
-``pad`` and take the rFFT.  The power is the one-sided spectral density
+written every step with a variable dt), remove the least-squares linear trend (or only the
+mean, ``detrend="mean"``), apply a Hann window, zero-pad by ``pad`` and take the rFFT.  The
+linear detrend matters for pocket pressures after an impact, which ring about a drifting
+mean: with the mean alone the drift's leakage can outweigh the ringing.  The power is the one-sided spectral density
 ``2 |X|^2 / (fs sum(w^2))`` in (probe unit)^2/Hz.  The dominant frequency is the largest
 peak above 0 Hz, refined by a parabola through the log power of the peak bin and its two
 neighbours.  Serial; no MPI.
@@ -34,13 +36,27 @@ def uniform(t, y, rtol=1e-6):
     return tu, np.interp(tu, t, y), dt
 
 
-def power_spectrum(y, dt, pad=4):
-    """``(freq_hz, power)`` of evenly spaced samples ``y`` (spacing ``dt`` s)."""
+DETRENDS = ("linear", "mean")
+
+
+def detrended(y, detrend="linear"):
+    """``y`` less its least-squares line (``"linear"``) or its mean (``"mean"``)."""
     y = np.asarray(y, float)
+    if detrend not in DETRENDS:
+        raise ValueError(f"detrend = {detrend!r}: valid are {', '.join(DETRENDS)}")
+    if detrend == "mean" or len(y) < 2:
+        return y - y.mean()
+    s = np.arange(len(y), dtype=float)
+    return y - np.polyval(np.polyfit(s, y, 1), s)
+
+
+def power_spectrum(y, dt, pad=4, detrend="linear"):
+    """``(freq_hz, power)`` of evenly spaced samples ``y`` (spacing ``dt`` s)."""
+    y = detrended(y, detrend)
     n = len(y)
     w = np.hanning(n)
     nfft = int(pad) * n
-    X = np.fft.rfft((y - y.mean()) * w, n=nfft)
+    X = np.fft.rfft(y * w, n=nfft)
     fs = 1.0 / dt
     p = 2.0 * np.abs(X) ** 2 / (fs * np.sum(w ** 2))
     p[0] /= 2.0
@@ -62,10 +78,11 @@ def dominant(freq, power):
     return float(freq[k] + delta * (freq[1] - freq[0]))
 
 
-def spectrum(out_dir, probe, after=0.0, pad=4, write=True):
+def spectrum(out_dir, probe, after=0.0, pad=4, write=True, detrend="linear"):
     """Spectrum of probe ``probe`` of the run in ``out_dir`` for ``t >= after`` (s).
 
-    Returns ``dict(freq_hz, power, dominant_hz, n_samples, dt)`` (dt in s) and, with
+    ``detrend`` is ``"linear"`` (default) or ``"mean"``.  Returns ``dict(freq_hz, power,
+    dominant_hz, n_samples, dt)`` (dt in s) and, with
     ``write``, writes ``OUT/spectrum_<probe>.csv`` (freq_hz,power) and
     ``OUT/spectrum_<probe>.png``.
     """
@@ -74,7 +91,7 @@ def spectrum(out_dir, probe, after=0.0, pad=4, write=True):
         raise KeyError(f"no probe {probe!r} in {out_dir}; probes: {', '.join(cols) or 'none'}")
     keep = t >= after
     tu, yu, dt = uniform(t[keep], cols[probe][keep])
-    freq, power = power_spectrum(yu, dt, pad)
+    freq, power = power_spectrum(yu, dt, pad, detrend)
     res = {"freq_hz": freq, "power": power, "dominant_hz": dominant(freq, power),
            "n_samples": int(len(tu)), "dt": float(dt)}
     if write:
