@@ -136,21 +136,37 @@ class PressureSolver:
         self.ksp.setUp()
         t2 = time.perf_counter()
         self.ksp.solve(b, x)
-        t3 = time.perf_counter()
         reason = self.ksp.getConvergedReason()
         its = self.ksp.getIterationNumber()
         hist = self.ksp.getConvergenceHistory()
+        retried = 0
+        if reason == PETSc.KSP.ConvergedReason.DIVERGED_MAX_IT and self.cfg.retry_max_it > 0:
+            # a hard but solvable system (a violent impact): go on from the last iterate, with
+            # the same tolerance on the same right-hand side; every rank takes this branch
+            rtol, atol, dtol, max_it = self.ksp.getTolerances()
+            self.ksp.setTolerances(max_it=int(self.cfg.retry_max_it))
+            try:
+                self.ksp.solve(b, x)
+            finally:
+                self.ksp.setTolerances(max_it=max_it)
+            reason = self.ksp.getConvergedReason()
+            retried = int(self.ksp.getIterationNumber())
+            hist = np.concatenate([np.asarray(hist), np.asarray(self.ksp.getConvergenceHistory())])
+            its += retried
+        t3 = time.perf_counter()
         out = x.array.copy()
         b.destroy()
         x.destroy()
         self.last = {"assemble_s": t1 - t0, "setup_s": t2 - t1, "solve_s": t3 - t2, "its": int(its),
-                     "reason": self._reasons.get(reason, str(reason)), "n": N, "reused": bool(reuse)}
+                     "reason": self._reasons.get(reason, str(reason)), "n": N, "reused": bool(reuse),
+                     "retried_its": retried}
         if reason < 0:
             h = ", ".join(f"{v:.3e}" for v in np.asarray(hist)[:8])
             tail = ", ".join(f"{v:.3e}" for v in np.asarray(hist)[-4:])
             raise SolverError(
                 f"pressure solve did not converge: {self._reasons.get(reason, reason)} after {its} "
-                f"iterations ({self.ksp_type}/{self.pc_type}, {N} unknowns, rtol {self.cfg.rtol:g}); "
+                f"iterations ({self.ksp_type}/{self.pc_type}, {N} unknowns, rtol {self.cfg.rtol:g}"
+                f"{f', {retried} of them in a retry from the last iterate' if retried else ''}); "
                 f"residual history {h} ... {tail}. Try a smaller time step, or other solver options "
                 f"(-{self.prefix}ksp_type, -{self.prefix}pc_hypre_boomeramg_*)")
         return out

@@ -138,6 +138,9 @@ SCHEMA = {
         "rtol": F(NUM, 1e-8, _frac, doc="KSP relative tolerance"),
         "atol": F(NUM, 1e-50, _nonneg, doc="KSP absolute tolerance"),
         "max_it": F(INT, 200, _pos, doc="KSP iteration limit"),
+        "retry_max_it": F(INT, 1000, _nonneg,
+                          doc="after max_it iterations without convergence, go on from the last "
+                              "iterate for up to this many more (0: fail at once)"),
         "ksp_type": F(STR, "fgmres", doc="default Krylov method (-ppe_ksp_type wins)"),
         "pc_type": F(STR, "hypre", doc="default preconditioner (-ppe_pc_type wins)"),
         "reuse_pc": F(INT, 0, _nonneg, doc="reuse the AMG hierarchy for this many steps (0: never)"),
@@ -277,6 +280,7 @@ class SolverCfg:
     ksp_type: str
     pc_type: str
     reuse_pc: int
+    retry_max_it: int = 1000
 
 
 @dataclass(frozen=True)

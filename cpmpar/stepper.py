@@ -545,6 +545,8 @@ class Stepper:
         self.stats["steps"] += 1
         self.stats["its_sum"] += info["its"]
         self.stats["its_max"] = max(self.stats["its_max"], info["its"])
+        if info.get("retried_its"):
+            self.stats["retries"] += 1
         return self.last
 
     def _eliminate_ghosts(self, indptr, cols, vals, rhs, n, F, st, rp, fl_type, fl_scale, gh, gp):

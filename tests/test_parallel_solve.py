@@ -339,3 +339,31 @@ def test_reuse_only_for_the_same_row_ids(comm):
     finally:
         solver.destroy()
     assert_all(comm, got == [False, False, True, True], f"reused {got}")
+
+
+@pytest.mark.mpi(min_size=1)
+def test_retry_from_the_last_iterate(comm):
+    """A solve that needs more than max_it iterations (rtol 1e-12, max_it = 1, the (-1, 4, -1)
+    system): with solver.retry_max_it = 0 it fails with a SolverError that names the reason;
+    with a retry it goes on from the last iterate to the same tolerance (residual below
+    1e-10 of the unit right-hand side) and records the retry's iterations."""
+    from cpmpar.errors import SolverError
+    from cpmpar.linear import PressureSolver
+    from cpmpar.scene import SolverCfg
+    counts = [400] * comm.size
+    n, ip, c, v, b = _tridiag(comm, counts)
+    fail = PressureSolver(comm, SolverCfg(1e-12, 1e-50, 1, "fgmres", "hypre", 0, retry_max_it=0))
+    try:
+        with pytest.raises(SolverError, match="DIVERGED_MAX_IT after 1 iterations"):
+            fail.solve(n, ip, c, v, b, np.zeros(n))
+    finally:
+        fail.destroy()
+    ok = PressureSolver(comm, SolverCfg(1e-12, 1e-50, 1, "fgmres", "hypre", 0, retry_max_it=50))
+    try:
+        u = ok.solve(n, ip, c, v, b, np.zeros(n))
+        last = dict(ok.last)
+    finally:
+        ok.destroy()
+    res = _tridiag_residual(comm, u)
+    assert_all(comm, res < 1e-10 and last["retried_its"] >= 1 and last["its"] == 1 + last["retried_its"],
+               f"residual {res:.3e}, record {last}")
