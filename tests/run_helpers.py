@@ -11,11 +11,15 @@ import importlib.util
 import io
 import json
 import os
+import re
+import signal
 import subprocess
 import sys
+import time
 import xml.etree.ElementTree as ET
 
 import numpy as np
+import pytest
 
 import cpmpar.env  # noqa: F401  (before h5py)
 import h5py
@@ -259,3 +263,43 @@ def check_xdmf(out):
             assert _dims(vel) == (n, 3), "velocity must be a 3-component vector for ParaView"
     assert np.all(np.diff(times) > 0)
     return n_refs
+
+
+_PROGRESS = re.compile(r" t = ([0-9.eE+-]+)/([0-9.eE+-]+) s")   # cpmpar's progress lines
+
+
+def run_cli_watched(args, out, ranks, timeout, grace=45.0):
+    """``mpirun -n ranks python -m mpi4py -m cpmpar run ARGS`` as a subprocess.  Returns
+    (exit code, output); fails the test, after killing the run, when it does not exit
+    within ``grace`` s of logging the end time (a hang after the last step) or within
+    ``timeout`` s in all."""
+    log = os.path.join(out, "log.txt")
+    console = open(out + ".console.txt", "w+")
+    proc = subprocess.Popen(cpmpar_cmd("run", *args, "--out", out, ranks=ranks), env=clean_env(),
+                            cwd=ROOT, stdout=console, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    t0, t_end, problem = time.monotonic(), None, None
+    while proc.poll() is None:
+        time.sleep(1.0)
+        now = time.monotonic()
+        if t_end is None and os.path.exists(log):
+            with open(log) as fh:
+                done = [m for m in _PROGRESS.findall(fh.read())
+                        if float(m[0]) >= float(m[1]) - 1e-9]
+            if done:
+                t_end = now
+        if t_end is not None and now - t_end > grace:
+            problem = (f"the run logged its end time but had not exited {grace:.0f} s later "
+                       f"(hang after the last step: final checkpoint/summary)")
+        elif now - t0 > timeout:
+            problem = f"the run did not finish within {timeout} s"
+        if problem:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            break
+    console.seek(0)
+    text = console.read()
+    console.close()
+    if problem:
+        pytest.fail(f"{problem}; output: {text[-2000:]}")
+    return proc.returncode, text

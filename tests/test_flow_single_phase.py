@@ -26,17 +26,14 @@ names it); it turns into a failure when the defect is fixed, so the marker is re
 import contextlib
 import math
 import os
-import re
-import signal
 import subprocess
-import time
 
 import numpy as np
 import pytest
 from mpi4py import MPI
 
 from conftest import SCENES, assert_all, report
-from run_helpers import CHECKER, PY, ROOT, clean_env, cpmpar_cmd, probes_h5, snapshots, summary
+from run_helpers import CHECKER, PY, ROOT, clean_env, probes_h5, run_cli_watched, snapshots, summary
 
 from cpmpar import geometry
 from cpmpar import scene as scene_mod
@@ -369,44 +366,6 @@ def test_sloshing_period():
 
 # ---------------------------------------------------------------------------------------
 # 5. SPHERIC Test 10 rolling tank, 2 ranks, one excitation period
-_PROGRESS = re.compile(r" t = ([0-9.eE+-]+)/([0-9.eE+-]+) s")   # cpmpar's progress lines
-
-
-def run_cli_watched(args, out, ranks, timeout, grace=45.0):
-    """``mpirun -n ranks python -m mpi4py -m cpmpar run ARGS`` as a subprocess.  Returns
-    (exit code, output); fails the test, after killing the run, when it does not exit
-    within ``grace`` s of logging the end time (a hang after the last step) or within
-    ``timeout`` s in all."""
-    log = os.path.join(out, "log.txt")
-    console = open(out + ".console.txt", "w+")
-    proc = subprocess.Popen(cpmpar_cmd("run", *args, "--out", out, ranks=ranks), env=clean_env(),
-                            cwd=ROOT, stdout=console, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
-    t0, t_end, problem = time.monotonic(), None, None
-    while proc.poll() is None:
-        time.sleep(1.0)
-        now = time.monotonic()
-        if t_end is None and os.path.exists(log):
-            with open(log) as fh:
-                done = [m for m in _PROGRESS.findall(fh.read())
-                        if float(m[0]) >= float(m[1]) - 1e-9]
-            if done:
-                t_end = now
-        if t_end is not None and now - t_end > grace:
-            problem = (f"the run logged its end time but had not exited {grace:.0f} s later "
-                       f"(hang after the last step: final checkpoint/summary)")
-        elif now - t0 > timeout:
-            problem = f"the run did not finish within {timeout} s"
-        if problem:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-            break
-    console.seek(0)
-    text = console.read()
-    console.close()
-    if problem:
-        pytest.fail(f"{problem}; output: {text[-2000:]}")
-    return proc.returncode, text
 
 
 @pytest.mark.timeout(480)
@@ -426,7 +385,7 @@ def test_spheric10_one_period_2ranks(tmp_path):
     wets, no real tension; measured -63 Pa); the fluid count conserved."""
     end, dt, h, L = 1.6295, 1e-3, 0.093, 0.9
     out = str(tmp_path / "spheric10")
-    sets = [f"scene.spacing=0.0093", f"time.end={end}", f"time.dt={dt}", "output.fields_every=0.05"]
+    sets = ["scene.spacing=0.0093", f"time.end={end}", f"time.dt={dt}", "output.fields_every=0.05"]
     args = [os.path.join(SCENES, "spheric10.toml"), "--quiet"]
     args += [a for s in sets for a in ("--set", s)]
     code, text = run_cli_watched(args, out, ranks=2, timeout=420)

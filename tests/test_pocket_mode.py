@@ -47,7 +47,7 @@ def test_connected_tank_masses():
     frequency lies within Eq. 8's bounds; the first geometry tried (channel 0.08 m high,
     L_R = 0.20 m) has a potential-flow mass over twice Eq. 8's upper bound (its pocket rang at
     3.4-3.6 Hz against Eq. 8's 5.9-6.8 Hz)."""
-    tank = ConnectedTank(L_L=1.0, l_c=0.05, h_c=0.13, L_R=0.10, d=0.18, H_a0=0.41)
+    tank = ConnectedTank(L_L=1.0, l_c=0.05, h_c=0.09, L_R=0.06, d=0.18, H_a0=0.39)
     m1, m2 = tank.potential_flow_mass(RHO, 0.005), tank.potential_flow_mass(RHO, 0.0025)
     up, ad, lo = tank.eq8_masses(RHO)
     f = tank.frequencies(RHO, 1.4, 101325.0)
@@ -63,4 +63,4 @@ def test_connected_tank_masses():
     report(f"first geometry: M_pf {m_old:.1f} kg/m vs Eq. 8 upper {up_old:.1f} kg/m; "
            f"f {old.frequencies(RHO, 1.4, 101325.0, h=0.005)['potential_flow_hz']:.3f} Hz")
     assert m_old > 2 * up_old
-    assert math.isclose(tank.eq8_masses(RHO)[0], RHO * (0.05 * 0.13 + 0.10 * 0.18))
+    assert math.isclose(tank.eq8_masses(RHO)[0], RHO * (0.05 * 0.09 + 0.06 * 0.18))

@@ -6,6 +6,9 @@
   omega^2 = gamma p0 / (rho_w L_w L_a) (method-notes section 8), adiabatic and isothermal.
 * Mixed scene (scenes/slosh_connected.toml at rest): free-surface water (vented air not
   simulated) and a closed compressible pocket in one matrix.
+* The connected tank's pocket released from an overpressure rings at the potential-flow
+  frequency of its geometry; the rolling tank (the seed's case, coarse) rings within Eq. 8's
+  bounds after the impact.
 * Rank independence of a two-phase run (MPI).
 """
 import math
@@ -19,7 +22,7 @@ from cpmpar.particles import FLUID
 from cpmpar.physics import gas
 from cpmpar.stepper import Stepper
 
-from conftest import SCENES, assert_all
+from conftest import SCENES, assert_all, report
 
 G = 9.81
 
@@ -167,6 +170,93 @@ def test_mixed_scene_at_rest():
     low = (~air) & (f["x"][:, 1] < 0.011) & (f["x"][:, 0] < 0.9)
     p_bot = f["p"][low] + rw * G * f["x"][low, 1]      # extrapolated to y = 0
     assert abs(np.median(p_bot) / (rw * G * d) - 1) < 0.03, np.median(p_bot)
+
+
+# ------------------------------------------------------------------------------------------
+CONNECTED = dict(L_L=1.0, l_c=0.05, h_c=0.09, L_R=0.06, d=0.18, H_a0=0.39)   # the scene's
+
+
+def _connected_reference(sc):
+    from cpmpar.physics.pocket_mode import ConnectedTank
+    air = sc.phases[1]
+    return ConnectedTank(**CONNECTED).frequencies(sc.phases[0].density, air.gamma, sc.physics.p_atm)
+
+
+@pytest.mark.timeout(600)
+def test_connected_pocket_rings_at_potential_flow_frequency():
+    """scenes/slosh_connected.toml at rest with the pocket started 500 Pa above p_atm (water
+    hydrostatic from the vented surface): P_A1 rings as a damped sinusoid (least-squares fit
+    over 0.4 s, 2.5 periods) whose frequency is within 5 % of the potential-flow frequency of
+    the geometry with the right tank's hydrostatic spring (6.55 Hz, cpmpar.physics.pocket_mode;
+    measured -4.3 % at l0 = 0.01 m, where the right tank is 6 particles wide; see
+    docs/validation.md for l0 = 0.005 m) and within Eq. 8's bounds 6.02-6.63 Hz; it rings
+    about the equilibrium of the linearised gas law and hydrostatics (the pocket expands by z
+    until Delta p - gamma p_a0 z / H_a0 = rho g z (1 + L_R / L_L)): 13.9 Pa (measured 14.4),
+    within 1 % of Delta p; the fit leaves residuals below 3 % of Delta p."""
+    from mpi4py import MPI
+    from scipy.optimize import curve_fit
+    dp, n = 500.0, 400
+    path = os.path.join(SCENES, "slosh_connected.toml")
+    sc0 = scene.load(path)
+    ov = ["motion.type=none", f"phase.air.p0={sc0.physics.p_atm + dp}"]
+    sc, st, t, hist = _run(path, ov, MPI.COMM_SELF, steps=n, every=1)
+    st.destroy()
+    tt = np.array([h[0] for h in hist])
+    names = [pr.name for pr in sc.probes]
+    p = np.array([h[1][names.index("P_A1")] for h in hist])
+
+    def ring(t, a, lam, w, ph, b):
+        return a * np.exp(-lam * t) * np.cos(w * t + ph) + b
+    par, _ = curve_fit(ring, tt, p, p0=[dp, 1.0, 2 * math.pi * 6.3, 0.0, 0.0])
+    f = par[2] / (2 * math.pi)
+    ref = _connected_reference(sc)
+    g = CONNECTED
+    k = sc.phases[1].gamma * sc.physics.p_atm / g["H_a0"]
+    p_eq = dp / (1 + k / (sc.phases[0].density * G * (1 + g["L_R"] / g["L_L"])))
+    resid = float(np.std(p - ring(tt, *par)))
+    err = f / ref["potential_flow_gravity_hz"] - 1
+    report(f"connected pocket at rest, +{dp:.0f} Pa: f = {f:.4f} Hz ({100 * err:+.2f} % of the potential "
+           f"flow {ref['potential_flow_gravity_hz']:.4f} Hz; Eq. 8 {ref['eq8_lower_hz']:.3f}-"
+           f"{ref['eq8_upper_hz']:.3f} Hz), damping {par[1]:.3f} /s, mean {par[4]:.2f} Pa "
+           f"(equilibrium {p_eq:.2f} Pa), fit residual {resid:.2f} Pa")
+    assert abs(err) < 0.05, f
+    assert ref["eq8_lower_hz"] < f < ref["eq8_upper_hz"], f
+    assert abs(par[4] - p_eq) < 0.01 * dp, (par[4], p_eq)
+    assert resid < 0.03 * dp, resid
+
+
+@pytest.mark.timeout(900)
+def test_connected_tank_rolls_and_rings_2ranks(tmp_path):
+    """The seed's case as `make run` runs it (scenes/slosh_connected.toml: l0 = 0.01 m, dt =
+    1 ms, 4 s of roll, 2 ranks, through the CLI): it completes, its outputs conform, and after
+    the impact (t > 3.1 s, 0.9 s of data) the pocket pressure P_A1 rings with a linearly
+    detrended standard deviation above 100 Pa at a dominant frequency within Eq. 8's bounds
+    6.02-6.63 Hz (measured 6.46 Hz; the seed's bound, kept at this spacing because the at-rest
+    ringing test puts the pocket's natural frequency at 6.27 Hz at l0 = 0.01 m, inside it).
+    The 0.9 s window resolves 1.1 Hz; the dominant peak is interpolated."""
+    from cpmpar.post.spectrum import detrended, spectrum
+    from run_helpers import assert_conforms, probes_h5, run_cli_watched, summary
+    out = str(tmp_path / "slosh_connected")
+    code, text = run_cli_watched([os.path.join(SCENES, "slosh_connected.toml"), "--quiet"], out,
+                                 ranks=2, timeout=800)
+    assert code == 0, f"exit code {code}: {text[-2000:]}"
+    summ = summary(out)
+    assert summ["status"] == "completed" and summ["ranks"] == 2
+    assert_conforms(out)
+    t, cols = probes_h5(out)
+    after = t > 3.1
+    ring = float(np.std(detrended(cols["P_A1"][after])))
+    f = spectrum(out, "P_A1", after=3.1, write=False)["dominant_hz"]
+    sc = scene.load(os.path.join(SCENES, "slosh_connected.toml"))
+    ref = _connected_reference(sc)
+    report(f"connected tank rolling, 2 ranks: f(P_A1, t > 3.1 s) = {f:.4f} Hz (summary.json "
+           f"{summ['dominant_frequency_hz']['P_A1']:.4f}), Eq. 8 {ref['eq8_lower_hz']:.3f}-"
+           f"{ref['eq8_upper_hz']:.3f} Hz (adopted {ref['eq8_adopted_hz']:.3f}, "
+           f"{100 * (f / ref['eq8_adopted_hz'] - 1):+.2f} %); ringing std {ring:.0f} Pa; "
+           f"wall {summ['wall_s']:.0f} s")
+    assert ring > 100.0, ring
+    assert ref["eq8_lower_hz"] <= f <= ref["eq8_upper_hz"], f
+    assert abs(summ["dominant_frequency_hz"]["P_A1"] - f) < 1e-6 * f
 
 
 # ------------------------------------------------------------------------------------------
