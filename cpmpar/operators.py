@@ -364,6 +364,23 @@ def _lap_positivity(start, end, coef, d):
 
 
 @njit(cache=True)
+def _lap_sum_share(start, end, coef, d):
+    m = start.shape[0]
+    out = np.zeros(m)
+    for q in range(m):
+        s = 0.0
+        sa = 0.0
+        for t in range(start[q], end[q]):
+            c = 0.0
+            for k in range(d):
+                c += coef[t, d + k]
+            s += c
+            sa += abs(c)
+        out[q] = s / sa if sa > 0.0 else 0.0
+    return out
+
+
+@njit(cache=True)
 def _has_kind(start, end, indices, kind, value, invert):
     m = start.shape[0]
     out = np.zeros(m, np.bool_)
@@ -469,6 +486,13 @@ class Stencils:
         values: 1 for a row with the maximum principle (all neighbours pull towards their
         mean), about 0.6 next to a free surface, lower for one-sided stencils."""
         return _lap_positivity(self.start, self.end, self.coef, self.dim)
+
+    def laplacian_sum_share(self):
+        """Per row, sum_j c_ij over sum_j |c_ij| of the Laplacian coefficients: the row's
+        diagonal, -sum_j c_ij, relative to its size.  Near 1 for a full stencil; at or below 0
+        the diagonal has the wrong sign, and a PPE row built on it answers a compression with
+        a suction (a sparse, badly placed splash stencil).  0 for a row without a fit."""
+        return _lap_sum_share(self.start, self.end, self.coef, self.dim)
 
     def has_kind_neighbour(self, kind, value, invert=False):
         """Rows with a neighbour whose ``kind`` equals (or, with invert, differs from)

@@ -11,7 +11,7 @@ import difflib
 import math
 import os
 import tomllib
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Optional
 
 from .errors import SceneError
@@ -104,6 +104,10 @@ SCHEMA = {
                             doc="number-density radius / l0"),
         "surface_asym": F(NUM, 0.13, _frac, doc="free surface: neighbour asymmetry above this ..."),
         "surface_beta": F(NUM, 0.8, _frac, doc="... or number density below beta n0"),
+        "surface_diagonal": F(NUM, 0.0, lambda v: None if -1 <= v < 1 else "must be in [-1, 1)",
+                              doc="rows whose Laplacian diagonal share, sum_j c_ij / sum_j |c_ij|, is at "
+                                  "most this are surface: a wrong-signed diagonal turns a compression "
+                                  "into a suction (-1: off)"),
         "surface_positivity": F(NUM, 0.0, lambda v: None if 0 <= v < 1 else "must be in [0, 1)",
                                 doc="rows whose Laplacian positivity is below this are surface"),
         "tension_floor": F(OPTNUM, None, doc="gauge pressures below this are raised to it in the "
@@ -252,6 +256,7 @@ class NumericsCfg:
     density_radius: float
     surface_asym: float
     surface_beta: float
+    surface_diagonal: float
     surface_positivity: float
     tension_floor: Optional[float]
     gradient_min: bool
@@ -707,7 +712,7 @@ def _motion(d, dim, path):
             fn = os.path.join(os.path.dirname(os.path.abspath(path)), fn)
         d["table"] = _read_table(fn, d["file"])
     elif d["file"]:
-        raise SceneError("motion.file", d["file"], f"only used with motion.type = 'table'")
+        raise SceneError("motion.file", d["file"], "only used with motion.type = 'table'")
     return MotionCfg(**d)
 
 

@@ -319,6 +319,11 @@ class Stepper:
         # can produce pressure spikes; below numerics.surface_positivity treat it as surface
         if num.surface_positivity > 0:
             splash |= st.laplacian_positivity() < num.surface_positivity
+        # a Laplacian row whose diagonal has the wrong sign (a splash particle pressed against
+        # a few badly placed neighbours) answers a compression with a suction: -94 kPa and
+        # 18 m/s in one step of spheric10; such a row is surface
+        if num.surface_diagonal > -1:
+            splash |= st.laplacian_sum_share() <= num.surface_diagonal
         # compressible air is never a Dirichlet row: its rows keep the gas-law diagonal, so a
         # sparse or one-sided stencil (air pulled away from the water, a corner) is still a
         # well-posed row, while p = 0 inside a pressurised pocket would be a pressure sink

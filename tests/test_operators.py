@@ -313,3 +313,35 @@ def test_coefficients_bitwise_independent_of_local_order():
         assert np.array_equal(gid[perm][stp.indices[stp.start[b]:stp.end[b]]],
                               st.indices[st.start[a]:st.end[a]])
         assert np.array_equal(stp.coef[stp.start[b]:stp.end[b]], st.coef[st.start[a]:st.end[a]])
+
+
+# a splash stencil recorded in spheric10 at t = 2.913 s (l0 = 0.0062 m): the particle at the
+# origin pressed within 0.63-0.76 l0 of three neighbours, 7 neighbours within r_e = 2.1 l0
+SPLASH = np.array([[0.0, 0.0], [-0.0435, 0.6312], [-0.6253, -0.4604], [0.6984, 0.2946],
+                   [2.0365, 0.2697], [-0.9223, 0.523], [0.3453, 1.4971], [-0.7948, -1.2747]])
+
+
+def test_wrong_signed_laplacian_diagonal_of_a_splash_stencil():
+    """The recorded splash stencil has a well-posed quadratic fit (level 0), but its Laplacian
+    coefficients sum to a negative number (diagonal share sum c / sum |c| = -0.084): a PPE
+    row on it, with its neighbours at p = 0, answers a compression (source < 0) with a
+    suction, p_i = -rho s / sum c < 0 (in spheric10: -94 kPa and 18 m/s in one step).  An
+    interior lattice row has share 1 and the right sign.  The stepper makes rows with share
+    <= numerics.surface_diagonal (default 0) surface rows."""
+    l0 = 0.0062
+    x = SPLASH * l0
+    st = Stencils(x, np.array([0]), CellGrid(x, 3.1 * l0), 2.1 * l0, 3.1 * l0)
+    share = st.laplacian_sum_share()[0]
+    c = st.coef[st.start[0]:st.end[0], 2:4].sum()
+    s = -1.0e6                                   # Pa/m^2: a compression source (rho/dt^2)(n0 - n*)/n0
+    p_splash = -s / c
+    xl = perturbed_lattice(9, 9, L0, 0.0, 0)[0]
+    mid = np.array([40])                          # the centre of a 9 x 9 lattice
+    sl = Stencils(xl, mid, CellGrid(xl, 3.1 * L0), 2.1 * L0, 3.1 * L0)
+    share_l = sl.laplacian_sum_share()[0]
+    p_lattice = -s / sl.coef[sl.start[0]:sl.end[0], 2:4].sum()
+    report(f"splash stencil: level {st.level[0]}, diagonal share {share:.4f}, p_i {p_splash:.4g} Pa for a "
+           f"compression; lattice: share {share_l:.4f}, p_i {p_lattice:.4g} Pa")
+    assert st.level[0] == 0
+    assert abs(share - (-0.0837)) < 2e-3 and p_splash < 0
+    assert abs(share_l - 1.0) < 1e-12 and p_lattice > 0
