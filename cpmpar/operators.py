@@ -346,38 +346,28 @@ def _div(start, end, indices, coef, qidx, u, d):
 
 
 @njit(cache=True)
-def _lap_positivity(start, end, coef, d):
+def _lap_shares(start, end, coef, d):
+    """Per row: (sum of the positive Laplacian coefficients, sum of all of them), each over
+    the sum of their absolute values; 0 and 0 for a row without coefficients."""
     m = start.shape[0]
-    out = np.zeros(m)
+    pos = np.zeros(m)
+    tot = np.zeros(m)
     for q in range(m):
         sp = 0.0
+        st = 0.0
         sa = 0.0
         for t in range(start[q], end[q]):
             c = 0.0
             for k in range(d):
                 c += coef[t, d + k]
             sa += abs(c)
+            st += c
             if c > 0.0:
                 sp += c
-        out[q] = sp / sa if sa > 0.0 else 0.0
-    return out
-
-
-@njit(cache=True)
-def _lap_sum_share(start, end, coef, d):
-    m = start.shape[0]
-    out = np.zeros(m)
-    for q in range(m):
-        s = 0.0
-        sa = 0.0
-        for t in range(start[q], end[q]):
-            c = 0.0
-            for k in range(d):
-                c += coef[t, d + k]
-            s += c
-            sa += abs(c)
-        out[q] = s / sa if sa > 0.0 else 0.0
-    return out
+        if sa > 0.0:
+            pos[q] = sp / sa
+            tot[q] = st / sa
+    return pos, tot
 
 
 @njit(cache=True)
@@ -485,14 +475,14 @@ class Stencils:
         """Per row, sum of the positive Laplacian coefficients over the sum of their absolute
         values: 1 for a row with the maximum principle (all neighbours pull towards their
         mean), about 0.6 next to a free surface, lower for one-sided stencils."""
-        return _lap_positivity(self.start, self.end, self.coef, self.dim)
+        return _lap_shares(self.start, self.end, self.coef, self.dim)[0]
 
     def laplacian_sum_share(self):
         """Per row, sum_j c_ij over sum_j |c_ij| of the Laplacian coefficients: the row's
         diagonal, -sum_j c_ij, relative to its size.  Near 1 for a full stencil; at or below 0
         the diagonal has the wrong sign, and a PPE row built on it answers a compression with
         a suction (a sparse, badly placed splash stencil).  0 for a row without a fit."""
-        return _lap_sum_share(self.start, self.end, self.coef, self.dim)
+        return _lap_shares(self.start, self.end, self.coef, self.dim)[1]
 
     def has_kind_neighbour(self, kind, value, invert=False):
         """Rows with a neighbour whose ``kind`` equals (or, with invert, differs from)
