@@ -89,7 +89,7 @@ class Ctx:
             print(f"  reuse {label} (--reuse: the outputs of the same spec are kept)", flush=True)
             return self._collect(label, scene, overrides, ranks, out, 0, "", None, None)
         for f in ("worker.json", "worker.npz", "summary.json", "probes.h5", "probes.csv",
-                  "fields.h5", "fields.xdmf", "checkpoint.h5", "checkpoint.prev.h5"):
+                  "fields.h5", "fields.xdmf", "checkpoint.h5", "checkpoint.prev.h5", "log.txt"):
             if os.path.exists(os.path.join(out, f)):
                 os.remove(os.path.join(out, f))
         spec_path = os.path.join(out, "spec.json")
