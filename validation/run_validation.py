@@ -510,6 +510,22 @@ their points 1.5 < T < 6.  {' '.join(notes)}
 The a/{main['n']} run reached T = {T_last:.2f}.  The solver runs ahead of the experiment
 (no gate, no floor friction; method-notes section 8 quotes 5-15 % for particle methods).
 
+The lead does not come from a numerical switch.  Hand runs at a/20 (serial, commit f5a3ea6,
+front error at T = 2.00 / 2.55 / 3.35 / 4.03):
+
+| variant | front error |
+|---|---|
+| default | +14.8 / +13.1 / +9.9 / +13.4 % |
+| `numerics.shifting = false` | +18.8 / +16.5 / +15.4 / +23.3 % |
+| `numerics.collision = false` | +14.8 / +13.1 / +9.9 / +13.4 % (collisions never act) |
+| `numerics.wall_clearance = 0` | +15.0 / +13.3 / +11.6 / +17.2 % |
+| `numerics.surface_offset = false` | +12.2 / +13.0 / +12.3 / +13.7 % |
+| `numerics.gradient_min = false` | +13.5 / +12.4 / +11.0 / +18.5 % |
+| `numerics.source = "divergence"` | +13.1 / +13.0 / +7.6 / +16.4 % |
+
+The scene is viscous (water 1e-3 Pa s) with no-slip walls, but at l0 = a/20 the floor's boundary
+layer, about sqrt(nu t) = 0.5 mm, is a tenth of a particle spacing.
+
 ![dam break]({rel})
 """
     errs = {f"a/{k}": (float(np.max(np.abs(v))) if len(v) else None) for k, v in summary_err.items()}
