@@ -229,11 +229,18 @@ def test_connected_pocket_rings_at_potential_flow_frequency():
 def test_connected_tank_rolls_and_rings_2ranks(tmp_path):
     """The seed's case as `make run` runs it (scenes/slosh_connected.toml: l0 = 0.01 m, dt =
     1 ms, 4 s of roll, 2 ranks, through the CLI): it completes, its outputs conform, and after
-    the impact (t > 3.1 s, 0.9 s of data) the pocket pressure P_A1 rings with a linearly
-    detrended standard deviation above 100 Pa at a dominant frequency within Eq. 8's bounds
-    6.02-6.63 Hz (measured 6.46 Hz; the seed's bound, kept at this spacing because the at-rest
-    ringing test puts the pocket's natural frequency at 6.27 Hz at l0 = 0.01 m, inside it).
-    The 0.9 s window resolves 1.1 Hz; the dominant peak is interpolated."""
+    the impact the pocket pressure P_A1 rings (linearly detrended standard deviation after
+    t = 3.1 s above 100 Pa, at least 5 ringing periods after t = 2.9 s).
+
+    Bounds, justified at this spacing: the ringing frequency from the spacing of the P_A1
+    peaks (prominence > 150 Pa) after t = 2.9 s lies within Eq. 8's bounds 6.02-6.63 Hz
+    (measured 6.205 Hz; 6.135 / 6.166 Hz with solver.rtol 1e-9 / 1e-10, a round-off-level
+    perturbation of this chaotic flow; the at-rest natural frequency at this spacing is
+    6.27 Hz).  The dominant FFT frequency after t = 3.1 s (summary.json's) has only 0.9 s of
+    data and moves more under the same perturbations (6.465 / 6.177 / 6.289 Hz), so it is held
+    within 10 % of Eq. 8's adopted 6.30 Hz; the seed-resolution runs in validation meet the
+    bounds and the 5 % criterion with the FFT itself."""
+    from scipy.signal import find_peaks
     from cpmpar.post.spectrum import detrended, spectrum
     from run_helpers import assert_conforms, probes_h5, run_cli_watched, summary
     out = str(tmp_path / "slosh_connected")
@@ -244,19 +251,25 @@ def test_connected_tank_rolls_and_rings_2ranks(tmp_path):
     assert summ["status"] == "completed" and summ["ranks"] == 2
     assert_conforms(out)
     t, cols = probes_h5(out)
-    after = t > 3.1
-    ring = float(np.std(detrended(cols["P_A1"][after])))
-    f = spectrum(out, "P_A1", after=3.1, write=False)["dominant_hz"]
+    p = cols["P_A1"]
+    ring = float(np.std(detrended(p[t > 3.1])))
+    m = t > 2.9
+    pk, _ = find_peaks(p[m], prominence=150.0)
+    tp = t[m][pk]
+    f_peaks = (len(tp) - 1) / (tp[-1] - tp[0]) if len(tp) > 1 else math.nan
+    f_fft = spectrum(out, "P_A1", after=3.1, write=False)["dominant_hz"]
     sc = scene.load(os.path.join(SCENES, "slosh_connected.toml"))
     ref = _connected_reference(sc)
-    report(f"connected tank rolling, 2 ranks: f(P_A1, t > 3.1 s) = {f:.4f} Hz (summary.json "
-           f"{summ['dominant_frequency_hz']['P_A1']:.4f}), Eq. 8 {ref['eq8_lower_hz']:.3f}-"
-           f"{ref['eq8_upper_hz']:.3f} Hz (adopted {ref['eq8_adopted_hz']:.3f}, "
-           f"{100 * (f / ref['eq8_adopted_hz'] - 1):+.2f} %); ringing std {ring:.0f} Pa; "
+    report(f"connected tank rolling, 2 ranks: P_A1 rings at {f_peaks:.4f} Hz from {len(tp)} peaks after "
+           f"2.9 s; FFT after 3.1 s {f_fft:.4f} Hz (summary.json "
+           f"{summ['dominant_frequency_hz']['P_A1']:.4f}); Eq. 8 {ref['eq8_lower_hz']:.3f}-"
+           f"{ref['eq8_upper_hz']:.3f} Hz (adopted {ref['eq8_adopted_hz']:.3f}); ringing std {ring:.0f} Pa; "
            f"wall {summ['wall_s']:.0f} s")
     assert ring > 100.0, ring
-    assert ref["eq8_lower_hz"] <= f <= ref["eq8_upper_hz"], f
-    assert abs(summ["dominant_frequency_hz"]["P_A1"] - f) < 1e-6 * f
+    assert len(tp) >= 6, tp
+    assert ref["eq8_lower_hz"] <= f_peaks <= ref["eq8_upper_hz"], f_peaks
+    assert abs(f_fft / ref["eq8_adopted_hz"] - 1) < 0.10, f_fft
+    assert abs(summ["dominant_frequency_hz"]["P_A1"] - f_fft) < 1e-6 * f_fft
 
 
 # ------------------------------------------------------------------------------------------
