@@ -143,7 +143,7 @@ class PressureSolver:
         if reason == PETSc.KSP.ConvergedReason.DIVERGED_MAX_IT and self.cfg.retry_max_it > 0:
             # a hard but solvable system (a violent impact): go on from the last iterate, with
             # the same tolerance on the same right-hand side; every rank takes this branch
-            rtol, atol, dtol, max_it = self.ksp.getTolerances()
+            max_it = self.ksp.getTolerances()[3]
             self.ksp.setTolerances(max_it=int(self.cfg.retry_max_it))
             try:
                 self.ksp.solve(b, x)

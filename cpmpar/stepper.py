@@ -508,10 +508,10 @@ class Stepper:
             # free surface) has no wall particle in its stencil, and it left the rolling
             # spheric10 tank through its top corner at 4 m/s before this was done
             clear = num.wall_clearance * self.l0
-            dist = walls.signed_distance(self.motion.to_tank(x_new, tn1, mst), sc.walls[0].polygon)
-            near = np.flatnonzero(dist < clear)
+            xt = self.motion.to_tank(x_new, tn1, mst)
+            near = np.flatnonzero(walls.signed_distance(xt, sc.walls[0].polygon) < clear)
             if len(near):
-                tn = self.motion.to_tank(x_new[near], tn1, mst)
+                tn = xt[near]
                 vwn, _ = self.motion.kinematics(x_new[near], tn1, mst)
                 ur = self.motion.rotate_back(u_new[near] - vwn, tn1, mst)
                 tn, ur, moved = walls.enforce_clearance(tn, ur, sc.walls[0].polygon, clear)

@@ -194,7 +194,7 @@ def test_connected_pocket_rings_at_potential_flow_frequency():
     until Delta p - gamma p_a0 z / H_a0 = rho g z (1 + L_R / L_L)): 13.9 Pa (measured 14.4),
     within 1 % of Delta p; the fit leaves residuals below 3 % of Delta p."""
     from mpi4py import MPI
-    from scipy.optimize import curve_fit
+    from cpmpar.post.spectrum import ringing_fit
     dp, n = 500.0, 400
     path = os.path.join(SCENES, "slosh_connected.toml")
     sc0 = scene.load(path)
@@ -205,23 +205,21 @@ def test_connected_pocket_rings_at_potential_flow_frequency():
     names = [pr.name for pr in sc.probes]
     p = np.array([h[1][names.index("P_A1")] for h in hist])
 
-    def ring(t, a, lam, w, ph, b):
-        return a * np.exp(-lam * t) * np.cos(w * t + ph) + b
-    par, _ = curve_fit(ring, tt, p, p0=[dp, 1.0, 2 * math.pi * 6.3, 0.0, 0.0])
-    f = par[2] / (2 * math.pi)
+    fit = ringing_fit(tt, p, 6.3, dp)
+    f = fit["f_hz"]
     ref = _connected_reference(sc)
     g = CONNECTED
     k = sc.phases[1].gamma * sc.physics.p_atm / g["H_a0"]
     p_eq = dp / (1 + k / (sc.phases[0].density * G * (1 + g["L_R"] / g["L_L"])))
-    resid = float(np.std(p - ring(tt, *par)))
+    resid = fit["residual"]
     err = f / ref["potential_flow_gravity_hz"] - 1
     report(f"connected pocket at rest, +{dp:.0f} Pa: f = {f:.4f} Hz ({100 * err:+.2f} % of the potential "
            f"flow {ref['potential_flow_gravity_hz']:.4f} Hz; Eq. 8 {ref['eq8_lower_hz']:.3f}-"
-           f"{ref['eq8_upper_hz']:.3f} Hz), damping {par[1]:.3f} /s, mean {par[4]:.2f} Pa "
+           f"{ref['eq8_upper_hz']:.3f} Hz), damping {fit['damping']:.3f} /s, mean {fit['mean']:.2f} Pa "
            f"(equilibrium {p_eq:.2f} Pa), fit residual {resid:.2f} Pa")
     assert abs(err) < 0.05, f
     assert ref["eq8_lower_hz"] < f < ref["eq8_upper_hz"], f
-    assert abs(par[4] - p_eq) < 0.01 * dp, (par[4], p_eq)
+    assert abs(fit["mean"] - p_eq) < 0.01 * dp, (fit["mean"], p_eq)
     assert resid < 0.03 * dp, resid
 
 

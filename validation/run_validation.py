@@ -936,15 +936,9 @@ def connected_reference():
 
 def _ring_fit(t, p):
     """(f Hz, damping 1/s, mean Pa, residual Pa) of a damped sinusoid fitted to p(t)."""
-    from scipy.optimize import curve_fit
-
-    def ring(t, a, lam, w, ph, b):
-        return a * np.exp(-lam * t) * np.cos(w * t + ph) + b
-    try:
-        par, _ = curve_fit(ring, t, p, p0=[RING_DP, 1.0, 2 * math.pi * 6.3, 0.0, 0.0])
-    except Exception:   # noqa: BLE001 - too short or no ringing
-        return math.nan, math.nan, math.nan, math.nan
-    return par[2] / (2 * math.pi), par[1], par[4], float(np.std(p - ring(t, *par)))
+    from cpmpar.post.spectrum import ringing_fit
+    r = ringing_fit(t, p, 6.3, RING_DP)
+    return r["f_hz"], r["damping"], r["mean"], r["residual"]
 
 
 def _spectrum_of(r, after=3.1):

@@ -5,8 +5,8 @@ resample linearly onto a uniform grid when the samples are not evenly spaced (pr
 written every step with a variable dt), remove the least-squares linear trend (or only the
 mean, ``detrend="mean"``), apply a Hann window, zero-pad by ``pad`` and take the rFFT.  The
 linear detrend matters for pocket pressures after an impact, which ring about a drifting
-mean: with the mean alone the drift's leakage can outweigh the ringing.  The power is the one-sided spectral density
-``2 |X|^2 / (fs sum(w^2))`` in (probe unit)^2/Hz.  The dominant frequency is the largest
+mean: with the mean alone the drift's leakage can outweigh the ringing.  The power is the
+one-sided spectral density ``2 |X|^2 / (fs sum(w^2))`` in (probe unit)^2/Hz.  The dominant frequency is the largest
 peak above 0 Hz, refined by a parabola through the log power of the peak bin and its two
 neighbours.  Serial; no MPI.
 """
@@ -76,6 +76,27 @@ def dominant(freq, power):
     den = a - 2 * b + c
     delta = 0.5 * (a - c) / den if den != 0 else 0.0
     return float(freq[k] + delta * (freq[1] - freq[0]))
+
+
+def ringing_fit(t, y, f0, a0=1.0):
+    """Least-squares fit of a damped sinusoid y = a exp(-lam t) cos(2 pi f t + phi) + b.
+
+    ``f0`` (Hz) and ``a0`` start the fit.  Returns ``dict(f_hz, damping, mean, residual)``
+    (damping lam in 1/s; mean b and the residual's standard deviation in y's unit), all nan
+    when the fit does not converge (too short a series, no ringing).
+    """
+    from scipy.optimize import curve_fit
+    t, y = np.asarray(t, float), np.asarray(y, float)
+
+    def ring(t, a, lam, w, ph, b):
+        return a * np.exp(-lam * t) * np.cos(w * t + ph) + b
+    try:
+        par, _ = curve_fit(ring, t, y, p0=[a0, 1.0, 2 * np.pi * f0, 0.0, 0.0])
+    except (RuntimeError, ValueError, TypeError):
+        nan = float("nan")
+        return {"f_hz": nan, "damping": nan, "mean": nan, "residual": nan}
+    return {"f_hz": float(par[2] / (2 * np.pi)), "damping": float(par[1]), "mean": float(par[4]),
+            "residual": float(np.std(y - ring(t, *par)))}
 
 
 def spectrum(out_dir, probe, after=0.0, pad=4, write=True, detrend="linear"):
