@@ -98,8 +98,12 @@ SCHEMA = {
         "source": F(STR, "mixed", _choice("density", "divergence", "mixed"),
                     doc="PPE source: number density (seed Eq. 3), velocity divergence, or "
                         "divergence plus source_mix times the density term"),
-        "source_mix": F(NUM, 0.05, _frac, doc="weight of the (compression-only) density term "
-                                                 "in the mixed source"),
+        "source_mix": F(NUM, 0.05, _frac, doc="weight of the density term in the mixed source"),
+        "source_expansion": F(STR, "auto", _choice("auto", "on", "off"),
+                              doc="the mixed source's density term also corrects expansion in "
+                                  "water rows with no free-surface row, compressible particle or "
+                                  "other phase in their stencil (off: compression only, and the "
+                                  "volume drifts up; auto: on in single-phase scenes)"),
         "density_radius": F(NUM, 2.1, lambda v: None if 1.2 <= v <= 5 else "must be in [1.2, 5]",
                             doc="number-density radius / l0"),
         "surface_asym": F(NUM, 0.13, _frac, doc="free surface: neighbour asymmetry above this ..."),
@@ -253,6 +257,7 @@ class NumericsCfg:
     pair_density: str
     source: str
     source_mix: float
+    source_expansion: str
     density_radius: float
     surface_asym: float
     surface_beta: float

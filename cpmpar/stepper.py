@@ -97,6 +97,12 @@ class Stepper:
         self.ph_p0 = np.array([p.p0 if p.p0 is not None else p_atm for p in ph])
         self.ph_rho0 = self.ph_rho * (self.ph_p0 / p_atm) ** (1.0 / self.ph_gamma)
         self.n0_w, self.kappa_w = dens.reference("mps", num.density_radius, sc.dim)
+        # expansion feedback of the mixed source: validated on water alone; in two-phase
+        # scenes it shifts the piston frequency (+1.8 -> +2.2 % at gamma 1) and unsettles a
+        # jittered two-layer box, so "auto" keeps it to single-phase scenes
+        self.expansion_feedback = (num.source_expansion == "on"
+                                   or (num.source_expansion == "auto"
+                                       and len({f.phase for f in sc.fluids}) == 1))
         self.n0_a, self.kappa_a = dens.reference("linear", num.density_radius, sc.dim)
         self.decomp = Decomposition(comm, sc.dim, sc.parallel.decomposition, sc.parallel.rebalance)
         self.exchange = Exchange(comm, sc.dim)
@@ -169,6 +175,20 @@ class Stepper:
         u = ps["u"][: ps.n_own][fl]
         v = float(np.sqrt((u * u).sum(axis=1)).max()) if len(u) else 0.0
         return allmax(self.comm, v)
+
+    def _full_density_rows(self, ps, plan, st, F, dirichlet):
+        """Rows (of ``F``) of the heaviest phase whose stencil holds that phase alone, no
+        free-surface row, no compressible particle and no enlarged fit: their number density
+        counts every neighbour a full lattice would (the surface flags of halo rows come
+        from their owners).  Collective."""
+        mark = (ps["comp"] == 1).astype(np.int8)
+        mark[F[dirichlet]] = 1
+        ps.data["surface_mark"] = mark
+        self.exchange.update(ps, plan, ("surface_mark",))
+        mark = ps["surface_mark"]
+        heavy = int(np.argmax(self.ph_rho))
+        return ((mark[F] == 0) & (st.level == 0) & ~st.has_kind_neighbour(mark, 1)
+                & (ps["phase"][F] == heavy) & ~st.has_kind_neighbour(ps["phase"], heavy, invert=True))
 
     def step(self, t, dt, want_probes=True):
         """Advance from t to t + dt.  Returns a dict of step statistics."""
@@ -350,6 +370,10 @@ class Stepper:
             np.add.at(divu, r_, np.sum(st.coef[t_, :self.dim] * du, axis=1))
         fl_b = np.zeros(len(F))
         fl_K = np.zeros(len(F))
+        full = None
+        if num.source == "mixed" and self.expansion_feedback:
+            # collective (a halo update): on every rank, with fluid or not
+            full = self._full_density_rows(ps, plan, st, F, dirichlet)
         # (the walls already carry the predicted free-fall offset of step 2, so the number
         # densities of the predicted configuration do not count it again)
         if np.any(inc):
@@ -363,9 +387,15 @@ class Stepper:
             elif num.source == "divergence":
                 fl_b[inc] = src_v
             else:
-                # positional feedback on compression only: a static deficit of neighbours
-                # (next to the free surface) is geometry, not expansion
-                fl_b[inc] = src_v + num.source_mix * np.minimum(src_d, 0.0)
+                # positional feedback on compression; on expansion only where the row's
+                # number-density stencil is full: next to a free surface (or compressible
+                # air) a deficit of neighbours is geometry, not expansion.  Feedback on
+                # compression alone is a ratchet: the volume grows (+10 % by T = 4 in the
+                # a/20 dam break) and the pushes add energy.
+                src_m = np.minimum(src_d, 0.0)
+                if full is not None:
+                    src_m = np.where(full[inc], src_d, src_m)
+                fl_b[inc] = src_v + num.source_mix * src_m
         if np.any(comp_F):
             pidx = phase_F[comp_F]
             if num.air_density == "number_density":

@@ -20,8 +20,7 @@ Test 10 rolling tank on 2 ranks through the CLI (one excitation period at h/10),
 independence of a 50-step dam break, a tank in a uniformly accelerated frame
 (hydrostatic.toml with a tabulated sway), the Galilean invariance of a uniformly moving
 tank, and one driver script end to end.  Full-length and fine-spacing runs belong to the
-validation suite.  One xfail(strict) test documents a known solver defect (its reason
-names it); it turns into a failure when the defect is fixed, so the marker is removed.
+validation suite.
 """
 import contextlib
 import math
@@ -39,6 +38,8 @@ from cpmpar import geometry
 from cpmpar import scene as scene_mod
 from cpmpar.particles import FLUID
 from cpmpar.physics import free_surface
+from cpmpar.physics.column_release import column_release_acceleration
+from cpmpar.post.volume import interior_cell_area, mechanical_energy
 from cpmpar.stepper import Stepper
 
 G = 9.81
@@ -279,32 +280,41 @@ def dambreak_a20():
     fac = math.sqrt(2 * G / A_DB)
     n = int(round(4.1 / fac / dt))
     st = Stepper(sc, MPI.COMM_SELF)
-    n0 = len(fluid_state(st)[0])
+    gid0, x0, u0 = fluid_state(st)
+    n0 = len(gid0)
+    E0 = mechanical_energy(x0, u0, sc.physics.gravity)
     Z = np.zeros(n)
+    E = np.zeros(n)
     outside = np.zeros(n, int)
+    area = {}
 
     def each(i, t):
-        x = fluid_state(st)[1]
+        _, x, u = fluid_state(st)
         Z[i] = front(x, l0) / A_DB
+        E[i] = mechanical_energy(x, u, sc.physics.gravity) / E0 - 1
         outside[i] = outside_tank(st, x, t)
+        if i in (n // 2 - 1, n - 1):
+            area[i] = interior_cell_area(x, l0)[0]
 
     T, P, U = run_fixed(st, dt, n, each)
     gid, x, _ = fluid_state(st)
     st.destroy()
-    return {"T": T * fac, "Z": Z, "U": U, "n0": n0, "n1": len(gid), "outside": outside}
+    return {"T": T * fac, "Z": Z, "U": U, "n0": n0, "n1": len(gid), "outside": outside,
+            "E": E, "area": [area[k] for k in sorted(area)]}
 
 
 @pytest.mark.timeout(300)
 def test_dambreak_front_martin_moyce(dambreak_a20):
     """Dam break at l0 = a/20 to T = 4.1: front Z = x_front/a at Martin & Moyce's points
-    1.5 < T < 4.1 within -10 %/+25 % of their data.  Why asymmetric: the solver is
-    inviscid-like and has no gate, while their column was released by a gate and the front
-    was slowed by the floor's friction, so particle methods run ahead of the experiment
-    early on (5-15 % in the literature, method-notes section 8; the lead measured +14-17 %
-    at a/20 and a/40).  +25 % is that lead plus ~2x margin; a front slower than the
-    experiment by 10 % would mean numerical dissipation the experiment does not have.  (The
-    shallow-water/Ritter front Z = 1 + 2T would be +100 %.)  Measured: +14.6, +10.3, +9.9,
-    +13.4 % at T = 2.0, 2.5, 3.3, 4.0 (+2 to +10 % at a/10)."""
+    1.5 < T < 4.1 within -10 %/+25 % of their data.  Why asymmetric: the model has no gate, no
+    surface tension and an unresolved floor boundary layer, so its toe follows the ideal
+    flow, whose release acceleration is singular at the floor (see
+    test_dambreak_initial_acceleration_potential_flow); particle methods run ahead of the
+    experiment early on (5-15 % in the literature, method-notes section 8; measured +6 to
+    +16 % at a/20, +10 to +16 % at a/40 in validation).  +25 % is that lead plus margin; a
+    front slower than the experiment by 10 % would mean numerical dissipation the
+    experiment does not have.  (The shallow-water/Ritter front Z = 1 + 2T would be +100 %.)
+    Measured: +15.9, +6.0, +8.6, +12.3 % at T = 2.0, 2.5, 3.3, 4.0."""
     r = dambreak_a20
     sel = (MM_T > 1.5) & (MM_T < r["T"][-1])
     z = np.interp(MM_T[sel], r["T"], r["Z"])
@@ -330,6 +340,80 @@ def test_dambreak_mass_and_containment(dambreak_a20):
     assert r["n1"] == r["n0"], f"fluid count {r['n0']} -> {r['n1']}"
     assert len(bad) == 0, (f"fluid outside the tank after {len(bad)} steps, first at "
                            f"T = {r['T'][bad[0]]:.3f} ({r['outside'].max()} particles at most)")
+
+
+@pytest.mark.timeout(300)
+def test_dambreak_volume_and_energy(dambreak_a20):
+    """Dam break at l0 = a/20 to T = 4.1: the water keeps its volume and gains no energy.
+
+    * Volume: the mean Voronoi cell of the interior particles stays l0^2 (a fixed mass per
+      particle makes its area the fluid's specific volume) within 4 % at T = 2.05 and 4.1.
+      Measured +1.1 / +2.2 %.  With the density feedback on compression only
+      (numerics.source_expansion = "off") the fluid swells: +5.0 / +9.9 %, and at a/40 by
+      +12.6 % at T = 6.3, which carries the front ahead.
+    * Energy: kinetic plus potential energy may fall (viscosity, collisions) but not rise by
+      more than 3 % of E0 (the potential energy above the floor) by T = 2.05.  Measured
+      +1.8 % (+2.9 % at its peak near T = 1.3); +3.9 % with compression-only feedback.
+      (Splashes thrown off the upper surface by the minimum-pressure repulsion add energy in
+      bursts of up to 0.2 % per step; that stabiliser's cost is left as it is.)"""
+    r = dambreak_a20
+    mid = len(r["T"]) // 2 - 1
+    e_mid = float(r["E"][mid])
+    report(f"dam break a/20: interior cell area / l0^2 {r['area'][0]:.4f} (T = {r['T'][mid]:.2f}), "
+           f"{r['area'][1]:.4f} (T = 4.1); energy {e_mid:+.2%} of E0 at T = {r['T'][mid]:.2f} "
+           f"(peak {r['E'][:mid + 1].max():+.2%}), {r['E'][-1]:+.2%} at T = 4.1")
+    bad = [m for ok, m in [(abs(r["area"][0] - 1) < 0.04, f"T = 2.05: cell area {r['area'][0]:.4f} l0^2"),
+                           (abs(r["area"][1] - 1) < 0.04, f"T = 4.1: cell area {r['area'][1]:.4f} l0^2"),
+                           (e_mid < 0.03, f"energy rose by {e_mid:.2%} of E0 by T = 2.05")] if not ok]
+    assert not bad, "; ".join(bad)
+
+
+@pytest.mark.timeout(120)
+def test_dambreak_initial_acceleration_potential_flow():
+    """The dam-break column's acceleration at release (one step of 1e-5 s) against the
+    potential-flow solution at t = 0+ (cpmpar.physics.column_release: finite differences on
+    a grid 10-20x finer).
+
+    This checks the pressure equation, free surface and wall condition of a violent flow
+    against an exact reference, and it explains the front's lead over Martin & Moyce: the
+    ideal toe's acceleration is singular (~ ln(1/y) at the floor), so the front particle at
+    y = l0/2 starts ever faster as l0 shrinks (exact: 1.83 / 2.27 / 2.71 g at a/10, a/20, a/40;
+    cpmpar: 1.80 / 2.24 / 2.68 g).  Bounds, at a/10 and a/20:
+    * the toe particle's horizontal acceleration within 4 % of the exact (-1.7 / -1.6 %),
+    * every face particle in the lower half within 6 % (at most 5.2 % / 4.3 %),
+    * the mean error over the interior below 0.07 g / 0.04 g (0.059 / 0.032 g), and halving
+      with l0 (first order; ratio 0.54)."""
+    acc = column_release_acceleration(A_DB, 2 * A_DB, rho=RHO, g=G)
+    res, checks = {}, []
+    for n in (10, 20):
+        sc = load("dambreak", f"scene.spacing={A_DB / n}", "physics.viscosity=false")
+        l0 = sc.l0
+        st = Stepper(sc, MPI.COMM_SELF)
+        gid0, x0, _ = fluid_state(st)
+        dt = 1e-5
+        st.step(0.0, dt)
+        gid1, _, u = fluid_state(st)
+        st.destroy()
+        assert np.array_equal(gid0, gid1)
+        a_c = u / (dt * G)
+        a_r = acc(x0)
+        face = np.abs(x0[:, 0] - (A_DB - l0 / 2)) < 1e-9
+        low = face & (x0[:, 1] < A_DB)
+        toe = np.flatnonzero(face)[np.argmin(x0[face, 1])]
+        inner = (x0[:, 0] < A_DB - 2 * l0) & (x0[:, 1] < 2 * A_DB - 2 * l0)
+        e_toe = a_c[toe, 0] / a_r[toe, 0] - 1
+        e_face = np.max(np.abs(a_c[low, 0] / a_r[low, 0] - 1))
+        e_in = float(np.mean(np.linalg.norm(a_c[inner] - a_r[inner], axis=1)))
+        res[n] = e_in
+        report(f"column release a/{n}: toe a_x {a_c[toe, 0]:.3f} g (exact {a_r[toe, 0]:.3f} g, "
+               f"{e_toe:+.1%}); lower face max error {e_face:.1%}; interior mean error "
+               f"{e_in:.4f} g")
+        checks += [(abs(e_toe) < 0.04, f"a/{n}: toe acceleration {e_toe:+.1%} off"),
+                   (e_face < 0.06, f"a/{n}: face acceleration up to {e_face:.1%} off"),
+                   (e_in < (0.07 if n == 10 else 0.04), f"a/{n}: interior error {e_in:.4f} g")]
+    checks.append((res[20] < 0.7 * res[10], f"interior error a/20 / a/10 = {res[20] / res[10]:.2f}"))
+    bad = [m for ok, m in checks if not ok]
+    assert not bad, "; ".join(bad)
 
 
 # ---------------------------------------------------------------------------------------
@@ -517,26 +601,25 @@ def test_moving_tank_vertical_acceleration(accelerated_up):
     """Tank accelerated upwards (a0 = g/2 ramped over 0.2 s, then held to 0.4 s): an
     incompressible fluid moving rigidly with the tank has, at every instant, the hydrostatic
     pressure of the effective gravity, p = rho (g + a(t)) (H - y), with no sloshing (the
-    surface stays flat).  Bound: within 3 % at both probes at every step.  Measured: 0.83 %
-    (P_mid, +12 Pa in the steady phase; P_bottom 0.50 %).  Before the free-surface pressure
-    rho (l0/2)(-(g - a_tank).n) took the tank acceleration it was 1.43 % (a deficit of
-    rho a l0/2 = 24.5 Pa); the tight bound is test_moving_tank_vertical_acceleration_tight
-    (xfail).  A wall
-    condition without the tank acceleration would be 33 % off; the shifting bug gives 25 %."""
+    surface stays flat).  Bound: within 3 % at both probes at every step.  Measured: 0.23 %
+    (P_mid; P_bottom 0.25 %).  Before the free-surface pressure rho (l0/2)(-(g - a_tank).n)
+    took the tank acceleration it was 1.43 % (a deficit of rho a l0/2 = 24.5 Pa); the tight
+    bound is test_moving_tank_vertical_acceleration_tight.  A wall condition without the
+    tank acceleration would be 33 % off; the shifting bug gives 25 %."""
     err, e_mid, e_bot = accelerated_up
     report(f"accelerated tank y: max |err| P_mid {np.abs(e_mid).max():.3g}, "
            f"P_bottom {np.abs(e_bot).max():.3g}; at the end {e_mid[-1]:+.3g}, {e_bot[-1]:+.3g}")
     assert err < 0.03, f"pressure off rho (g + a)(H - y) by {err:.3g}"
 
 
-@pytest.mark.xfail(strict=True, reason="a steady +0.8 % bias of P_mid under a steady upward "
-                   "acceleration g/2 remains after the surface pressure took g - a_tank "
-                   "(1.43 % before); cause not found yet")
 @pytest.mark.timeout(120)
 def test_moving_tank_vertical_acceleration_tight(accelerated_up):
     """The same run at the still-water accuracy: within 0.5 % of rho (g + a(t)) (H - y) at
     every step (still water holds 1e-4; the half-spacing surface pressure must use the
-    effective gravity g - a_tank).  Measured 0.83 % (1.43 % before that fix)."""
+    effective gravity g - a_tank).  Measured 0.23 % (P_mid; +0.14 % at the end).  It was a
+    steady +0.83 % while the density feedback acted on compression only
+    (numerics.source_expansion = "off"): the water's volume crept up, and the surface with
+    it; 1.43 % before the surface pressure took g - a_tank."""
     err, _, _ = accelerated_up
     assert err < 0.005, f"pressure off rho (g + a)(H - y) by {err:.3g}"
 
