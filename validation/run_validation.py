@@ -420,6 +420,23 @@ MM_T = np.array([0.832, 1.219, 1.997, 2.547, 3.345, 4.034, 5.091, 5.685, 6.306])
 MM_Z = np.array([1.217, 1.474, 2.292, 2.995, 4.134, 4.944, 6.980, 7.945, 8.966])
 DB_RANKS = 2
 DB_LIMIT_S = 40 * 60
+# hand runs at a/20 (serial, automatic step; front error at T = 2.00 / 2.55 / 3.35 / 4.03, the
+# interior cell area and the energy at T = 4.03), with numerics.source_expansion in the code
+DB_VARIANTS = """| variant | front error | volume | energy |
+|---|---|---|---|
+| default | +8.5 / +11.8 / +8.5 / +12.1 % | +2.1 % | +5.0 % |
+| `numerics.source_expansion = "off"` (the old default) | +12.7 / +11.7 / +9.4 / +16.2 % | +9.9 % | +6.1 % |
+| `numerics.shifting = false` | +18.7 / +18.5 / +15.7 / +19.4 % | +5.8 % | +9.1 % |
+| `numerics.surface_offset = false` | +14.2 / +12.2 / +9.2 / +10.7 % | +2.3 % | +3.7 % |
+| `numerics.gradient_min = false` | +13.2 / +11.4 / +7.0 / +13.6 % | +2.3 % | +2.6 % |
+| `numerics.source = "divergence"` | +8.9 / +13.6 / +13.5 / +11.8 % | +6.6 % | +4.7 % |
+| the column at the experiment's size, a = 2.25 in | +14.6 / +12.0 / +11.6 / +15.6 % | +2.3 % | +3.0 % |
+
+The runs scatter by about +-4 % from one variant to the next (the flow after T = 2 throws
+splashes at slightly different moments), and no switch brings every point inside +-10 %.
+A hand experiment with a log-law floor friction (smooth wall, kappa 0.41, E 9.8, applied to the
+first particle layer with free-slip walls; not in the code) gave +8.5 / +10.0 / +6.7 / +11.7 %:
+friction acts on the thin tip late, while most of the lead is built before T = 2."""
 
 
 def _front_errors(r):
@@ -429,6 +446,38 @@ def _front_errors(r):
     sel = (MM_T > 1.5) & (MM_T < 6.0) & (MM_T <= (T[-1] if len(T) else 0.0))
     z = np.interp(MM_T[sel], T, Z) if len(T) else np.zeros(0)
     return T, Z, MM_T[sel], z, z / MM_Z[sel] - 1
+
+
+def _release_rows(ctx, res_list):
+    """The column's acceleration at release (two steps of 1e-5 s, inviscid) against the
+    potential flow at t = 0+ (cpmpar.physics.column_release), per resolution: the toe
+    particle's a_x, and the mean error over the interior."""
+    from cpmpar.physics.column_release import column_release_acceleration
+    acc = column_release_acceleration(A_DB, 2 * A_DB, rho=RHO_W, g=G)
+    rows, nums = [], {}
+    for n in res_list:
+        sp = A_DB / n
+        r = ctx.run(f"dambreak_release_a{n}", "dambreak.toml",
+                    [f"scene.spacing={sp}", "time.dt=1e-5", "time.end=2e-5", "output.fields_every=0",
+                     "physics.viscosity=false"], ranks=1, measure=("final",))
+        rec = r["rec"]
+        if r["status"] != "completed" or "final_x" not in rec or r["t_reached"] <= 0:
+            rows.append([f"a/{n}", status_line(r), "", "", "", ""])
+            continue
+        x, u = rec["final_x"], rec["final_u"]
+        a_c = u / (r["t_reached"] * G)
+        a_r = acc(x)
+        face = np.abs(x[:, 0] - (A_DB - sp / 2)) < 1e-3 * sp
+        toe = np.flatnonzero(face)[np.argmin(x[face, 1])] if np.any(face) else None
+        inner = (x[:, 0] < A_DB - 2 * sp) & (x[:, 1] < 2 * A_DB - 2 * sp)
+        e_in = float(np.mean(np.linalg.norm(a_c[inner] - a_r[inner], axis=1)))
+        if toe is None:
+            rows.append([f"a/{n}", "no face particle", "", "", "", f"{e_in:.3f} g"])
+            continue
+        nums[f"a/{n}"] = dict(toe_exact=float(a_r[toe, 0]), toe=float(a_c[toe, 0]), interior_err=e_in)
+        rows.append([f"a/{n}", f"{x[toe, 1] * 1e3:.2f} mm", f"{a_r[toe, 0]:.3f} g", f"{a_c[toe, 0]:.3f} g",
+                     fmt_pct(a_c[toe, 0] / a_r[toe, 0] - 1, 1), f"{e_in:.3f} g"])
+    return rows, nums
 
 
 def case_dambreak(ctx):
@@ -466,6 +515,12 @@ def case_dambreak(ctx):
         r.setdefault("l0", sp)
         runs.append(r)
     rows, summary_err = [], {}
+    from cpmpar.post.volume import interior_cell_area
+    rel_rows, rel_nums = _release_rows(ctx, res_list)
+    areas = {}
+    for r in runs:
+        if "final_x" in r["rec"] and len(r["rec"]["final_x"]):
+            areas[r["n"]] = interior_cell_area(r["rec"]["final_x"], r["l0"])[0]
     path, rel = ctx.fig("dambreak.png")
     p = plt()
     fig, ax = p.subplots(1, 2, figsize=(11, 4))
@@ -477,7 +532,7 @@ def case_dambreak(ctx):
             ax[1].plot(Tm, 100 * e, "o-", label=f"a/{r['n']}")
         n1 = len(r["rec"]["final_gid"]) if "final_gid" in r["rec"] else None
         rows.append([f"a/{r['n']} ({r['l0']:g} m)", status_line(r), r.get("counts", {}).get("water"),
-                     n1, f"{r['wall_s']:.0f}"]
+                     n1, fmt_pct(areas[r["n"]] - 1, 1) if r["n"] in areas else "", f"{r['wall_s']:.0f}"]
                     + [fmt_pct(np.interp(tm, Tm, e) if tm in Tm else math.nan, 1) for tm in MM_T[(MM_T > 1.5) & (MM_T < 6)]]
                     + [fmt_pct(np.max(np.abs(e)) if len(e) else math.nan, 1)])
     ax[0].plot(MM_T, MM_Z, "ks", label="Martin & Moyce (1952)")
@@ -496,7 +551,7 @@ def case_dambreak(ctx):
     e_main = summary_err[main["n"]]
     ok = main["status"] == "completed" and len(e_main) > 0 and bool(np.all(np.abs(e_main) < 0.10))
     T_last = main["t_reached"] * fac
-    head = (["l0", "run", "water start", "water end", "wall s"]
+    head = (["l0", "run", "water start", "water end", "volume at end", "wall s"]
             + [f"T = {tm}" for tm in MM_T[(MM_T > 1.5) & (MM_T < 6)]] + ["max \\|err\\|"])
     md = f"""Martin & Moyce (1952) column, `scenes/dambreak.toml`: a = 0.1 m wide, 2a high, in a
 1.0 x 0.3 m tank, automatic step (cfl 0.1, dt_max 2.5e-4 s), {DB_RANKS} ranks.  Front
@@ -507,24 +562,54 @@ their points 1.5 < T < 6.  {' '.join(notes)}
 
 {md_table(head, rows)}
 
-The a/{main['n']} run reached T = {T_last:.2f}.  The solver runs ahead of the experiment
-(no gate, no floor friction; method-notes section 8 quotes 5-15 % for particle methods).
+The a/{main['n']} run reached T = {T_last:.2f}.  "volume at end": the mean Voronoi cell of the
+interior particles against l0^2 (`cpmpar.post.volume.interior_cell_area`), the fluid's
+specific volume.
 
-The lead does not come from a numerical switch.  Hand runs at a/20 (serial, commit f5a3ea6,
-front error at T = 2.00 / 2.55 / 3.35 / 4.03):
+**Why the front leads, and why the lead grows as l0 shrinks.**  At release the ideal column's
+acceleration is singular at the toe: a_x ~ (2g/pi) ln(1/y) at height y above the floor.  The
+front particle sits at y = l0/2, so at each finer spacing it starts faster.  The table below has
+the exact potential flow at t = 0+ (`cpmpar.physics.column_release`, finite differences on a grid
+of a/100) against cpmpar's first two steps of 1e-5 s, u / t (inviscid):
 
-| variant | front error |
-|---|---|
-| default | +14.8 / +13.1 / +9.9 / +13.4 % |
-| `numerics.shifting = false` | +18.8 / +16.5 / +15.4 / +23.3 % |
-| `numerics.collision = false` | +14.8 / +13.1 / +9.9 / +13.4 % (collisions never act) |
-| `numerics.wall_clearance = 0` | +15.0 / +13.3 / +11.6 / +17.2 % |
-| `numerics.surface_offset = false` | +12.2 / +13.0 / +12.3 / +13.7 % |
-| `numerics.gradient_min = false` | +13.5 / +12.4 / +11.0 / +18.5 % |
-| `numerics.source = "divergence"` | +13.1 / +13.0 / +7.6 / +16.4 % |
+{md_table(["l0", "toe particle at y", "exact a_x", "cpmpar a_x", "error", "interior mean error"], rel_rows)}
 
-The scene is viscous (water 1e-3 Pa s) with no-slip walls, but at l0 = a/20 the floor's boundary
-layer, about sqrt(nu t) = 0.5 mm, is a tenth of a particle spacing.
+cpmpar follows the exact toe within a few per cent at every spacing, and the interior error halves
+with l0 (test_dambreak_initial_acceleration_potential_flow asserts this at a/10 and a/20).  The
+model has no gate, no surface tension and no resolved floor boundary layer, so its toe follows the
+ideal singularity.  The experiment's front, released from a real column, moved as if it started
+at about 1.25 g on average up to T = 0.83 (Z = 1.217).  The ideal toe starts at 2.3-2.7 g.  The
+ideal front therefore runs ahead, and by more at each finer spacing (a/10, a/20, a/40 above).
+Later it also runs faster: from T = 3.3 to 6.3 the a/20 and a/40 fronts advance 1.87 in Z per
+unit T, the experiment 1.68, and the ideal shallow-water (Ritter) front 2.  The real front is
+slowed at its thin tip by the floor and by surface tension.  Method-notes section 8 quotes
+5-15 % for particle methods.
+
+Two numerical defects added to the lead, and are fixed:
+
+* Volume: the mixed source used its density feedback on compression only, so the fluid could swell
+  but never shrink back.  At a/40 the interior cells had grown by +12.6 % by T = 6.3, and the
+  longer, thicker tongue ran further.  The feedback now also corrects expansion where a row's
+  stencil is full: no free-surface row, compressible particle or enlarged fit in it
+  (`numerics.source_expansion`, on by default in single-phase scenes).  The swelling at the end
+  of these runs (T = 6.3) is now +3.2 % at a/40, against +12.6 % before; at a/20 it is +2.2 % by
+  T = 4.1, against +9.9 % (test_dambreak_volume_and_energy).  The a/40 front moved from
+  +11.2..+18.3 % to the +9.7..+15.5 % above.
+* Energy: with compression-only feedback, the kinetic plus potential energy rose by +3.9 % of E0 by
+  T = 2 at a/20 (fixed step 2.5e-4 s).  It now rises by +1.8 %.  Most of the rest comes from
+  splashes thrown off the upper surface by the minimum-pressure repulsion
+  (`numerics.gradient_min`), in bursts of up to 0.2 % per step.  With it off the energy falls as
+  it should (E/E0 = 0.997 at T = 4), but the front does not move.
+
+Hand runs at a/20 (serial, automatic step, front error at T = 2.00 / 2.55 / 3.35 / 4.03, with
+the volume at T = 4.03):
+
+{DB_VARIANTS}
+
+The scene is viscous (water 1e-3 Pa s) with no-slip walls.  At l0 = a/20 the floor's boundary
+layer, about sqrt(nu t) = 0.5 mm, is a tenth of a particle spacing, so viscosity hardly
+acts on the front: running the column at the experiment's own size (a = 2.25 in = 0.057 m,
+the same a/20) stays within the scatter.
 
 ![dam break]({rel})
 """
@@ -534,7 +619,8 @@ layer, about sqrt(nu t) = 0.5 mm, is a tenth of a particle spacing.
     return dict(criterion="Z within +-10 % of M&M, 1.5 < T < 6", measured=measured, passed=ok,
                 ranks=DB_RANKS, wall_s=total_wall(runs), figure=rel, runs=[run_info(r) for r in runs],
                 section=md,
-                numbers=dict(max_abs_err=errs, T_reached={f"a/{r['n']}": r["t_reached"] * fac for r in runs},
+                numbers=dict(max_abs_err=errs, release=rel_nums,
+                             volume_at_end={f"a/{k}": v for k, v in areas.items()}, T_reached={f"a/{r['n']}": r["t_reached"] * fac for r in runs},
                              err_at_points={f"a/{k}": v.tolist() for k, v in summary_err.items()},
                              wall_s={f"a/{r['n']}": r["wall_s"] for r in runs},
                              cost={f"a/{r['n']}": cost(r) for r in runs},
@@ -675,7 +761,7 @@ No experimental pressure file is available in this environment, so the history i
 the peaks are reported, not compared.  Criterion: no blow-up (the run completes, every probe
 value finite, max\\|u\\| < 6 sqrt(g h) = {ulim:.2f} m/s: three times the shallow-water front
 speed 2 sqrt(g h), because the jet that runs up the left wall when the bore hits it moves at about
-2.3 times the bore's speed, 2.3 -> 5.3 m/s at t = 2.21 s).  Before rows with a wrong-signed
+2.3 times the bore's speed: 2.3 -> 5.3 m/s at t = 2.21 s in a diagnostic run).  Before rows with a wrong-signed
 Laplacian diagonal were made surface rows (`numerics.surface_diagonal`), single splash particles
 were kicked to 11-18 m/s in one step, and the step fell to 1.3e-5 s.  The sensor-1 peaks are single-step
 spikes of the impacts (the step before and after reads a few hundred Pa), not filtered here.

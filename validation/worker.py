@@ -106,10 +106,8 @@ def main(spec_path):
         # exit code 75 and the records written (the checkpoint itself is skipped, below)
         sim = Simulation(sc, comm, out_dir=out, quiet=True, handle_signals=True)
         if not spec.get("checkpoints", False):
-            # The validation never restarts, and on 2 ranks the checkpoint write can hang:
-            # its meta_json dataset is sized from per-rank values (wall_s, io_s, timers), so
-            # the ranks may create it with different shapes in the collective MPI-IO file
-            # (seen at the end of slosh_connected at rest, 2 ranks; the plain CLI hangs too).
+            # the validation never restarts: skip the checkpoint writes (their I/O time
+            # would count in the runs' wall times)
             sim.write_checkpoint = lambda: None
         res["counts"] = {k: int(v) for k, v in sim.counts.items()}
         st = sim.stepper
