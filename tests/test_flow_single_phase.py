@@ -15,7 +15,8 @@ Wall time on the 2-core development machine while other jobs kept it at load 6-8
 
 Cases: still water (hydrostatic.toml, full t sqrt(g/H) = 20 serially, a t sqrt(g/H) = 5
 variant on 2 ranks), free-surface flags in still water, Martin & Moyce dam break
-(dambreak.toml at a/20), first-mode sloshing period (sloshing.toml at h/20), SPHERIC
+(dambreak.toml at a/20: front, mass, volume and energy), the column's acceleration at release
+against the potential flow (a/10, a/20), first-mode sloshing period (sloshing.toml at h/20), SPHERIC
 Test 10 rolling tank on 2 ranks through the CLI (one excitation period at h/10), rank
 independence of a 50-step dam break, a tank in a uniformly accelerated frame
 (hydrostatic.toml with a tabulated sway), the Galilean invariance of a uniformly moving
