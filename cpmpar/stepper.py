@@ -103,6 +103,7 @@ class Stepper:
         self.expansion_feedback = (num.source_expansion == "on"
                                    or (num.source_expansion == "auto"
                                        and len({f.phase for f in sc.fluids}) == 1))
+        self.heavy = int(np.argmax(self.ph_rho))   # the heaviest phase (water)
         self.n0_a, self.kappa_a = dens.reference("linear", num.density_radius, sc.dim)
         self.decomp = Decomposition(comm, sc.dim, sc.parallel.decomposition, sc.parallel.rebalance)
         self.exchange = Exchange(comm, sc.dim)
@@ -176,19 +177,17 @@ class Stepper:
         v = float(np.sqrt((u * u).sum(axis=1)).max()) if len(u) else 0.0
         return allmax(self.comm, v)
 
-    def _full_density_rows(self, ps, plan, st, F, dirichlet):
-        """Rows (of ``F``) of the heaviest phase whose stencil holds that phase alone, no
-        free-surface row, no compressible particle and no enlarged fit: their number density
-        counts every neighbour a full lattice would (the surface flags of halo rows come
-        from their owners).  Collective."""
+    def _full_density_rows(self, ps, plan, st, F, dirichlet, heavy_rows):
+        """Rows (of ``F``) among ``heavy_rows`` (the heaviest phase, alone in the stencil) whose
+        stencil holds no free-surface row, no compressible particle and no enlarged fit: their
+        number density counts every neighbour a full lattice would (the surface flags of halo
+        rows come from their owners).  Collective."""
         mark = (ps["comp"] == 1).astype(np.int8)
         mark[F[dirichlet]] = 1
         ps.data["surface_mark"] = mark
         self.exchange.update(ps, plan, ("surface_mark",))
         mark = ps["surface_mark"]
-        heavy = int(np.argmax(self.ph_rho))
-        return ((mark[F] == 0) & (st.level == 0) & ~st.has_kind_neighbour(mark, 1)
-                & (ps["phase"][F] == heavy) & ~st.has_kind_neighbour(ps["phase"], heavy, invert=True))
+        return heavy_rows & (mark[F] == 0) & (st.level == 0) & ~st.has_kind_neighbour(mark, 1)
 
     def step(self, t, dt, want_probes=True):
         """Advance from t to t + dt.  Returns a dict of step statistics."""
@@ -370,10 +369,16 @@ class Stepper:
             np.add.at(divu, r_, np.sum(st.coef[t_, :self.dim] * du, axis=1))
         fl_b = np.zeros(len(F))
         fl_K = np.zeros(len(F))
-        full = None
-        if num.source == "mixed" and self.expansion_feedback:
+        # rows of the heaviest phase with no other phase in their stencil: the expansion
+        # feedback and the minimum-pressure gradient act on these only
+        full = heavy_rows = None
+        expansion = num.source == "mixed" and self.expansion_feedback
+        if expansion or num.gradient_min:
+            heavy_rows = (phase_F == self.heavy) & ~st.has_kind_neighbour(ps["phase"], self.heavy,
+                                                                          invert=True)
+        if expansion:
             # collective (a halo update): on every rank, with fluid or not
-            full = self._full_density_rows(ps, plan, st, F, dirichlet)
+            full = self._full_density_rows(ps, plan, st, F, dirichlet, heavy_rows)
         # (the walls already carry the predicted free-fall offset of step 2, so the number
         # densities of the predicted configuration do not count it again)
         if np.any(inc):
@@ -484,8 +489,7 @@ class Stepper:
             # the repulsion is a water stabiliser: only rows of the heaviest phase whose
             # stencil holds that phase alone (across a density jump the shifted differences
             # divided by unequal pair densities would be a spurious force)
-            heavy = int(np.argmax(self.ph_rho))
-            use_min = (phase_F == heavy) & ~st.has_kind_neighbour(ps["phase"], heavy, invert=True)
+            use_min = heavy_rows
         grad = st.grad(p_grad, rp, minimum=use_min, x=x, gravity=self.g, rho=ps["rho"])
         if gh is not None:
             # the rows' differences against a wall particle of the other phase are taken
@@ -632,8 +636,7 @@ class Stepper:
         el_idx = [i for i, p in enumerate(probes) if p.kind == "elevation"]
         if el_idx:
             n = ps.n_own
-            heavy = int(np.argmax(self.ph_rho))
-            m = (ps["kind"][:n] == FLUID) & (ps["phase"][:n] == heavy)
+            m = (ps["kind"][:n] == FLUID) & (ps["phase"][:n] == self.heavy)
             xt = self.motion.to_tank(ps["x"][:n][m], t, mst)
             e = elevation(xt, [probes[i].at[0] for i in el_idx], [probes[i].at[1] for i in el_idx], self.l0)
             from mpi4py import MPI

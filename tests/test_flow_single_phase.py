@@ -39,7 +39,7 @@ from cpmpar import geometry
 from cpmpar import scene as scene_mod
 from cpmpar.particles import FLUID
 from cpmpar.physics import free_surface
-from cpmpar.physics.column_release import column_release_acceleration
+from cpmpar.physics.column_release import column_release_acceleration, compare_release
 from cpmpar.post.volume import interior_cell_area, mechanical_energy
 from cpmpar.stepper import Stepper
 
@@ -396,17 +396,10 @@ def test_dambreak_initial_acceleration_potential_flow():
         gid1, _, u = fluid_state(st)
         st.destroy()
         assert np.array_equal(gid0, gid1)
-        a_c = u / (dt * G)
-        a_r = acc(x0)
-        face = np.abs(x0[:, 0] - (A_DB - l0 / 2)) < 1e-9
-        low = face & (x0[:, 1] < A_DB)
-        toe = np.flatnonzero(face)[np.argmin(x0[face, 1])]
-        inner = (x0[:, 0] < A_DB - 2 * l0) & (x0[:, 1] < 2 * A_DB - 2 * l0)
-        e_toe = a_c[toe, 0] / a_r[toe, 0] - 1
-        e_face = np.max(np.abs(a_c[low, 0] / a_r[low, 0] - 1))
-        e_in = float(np.mean(np.linalg.norm(a_c[inner] - a_r[inner], axis=1)))
+        c = compare_release(x0, u / (dt * G), acc, A_DB, 2 * A_DB, l0)
+        e_toe, e_face, e_in = c["toe_err"], c["face_err"], c["interior_err"]
         res[n] = e_in
-        report(f"column release a/{n}: toe a_x {a_c[toe, 0]:.3f} g (exact {a_r[toe, 0]:.3f} g, "
+        report(f"column release a/{n}: toe a_x {c['toe']:.3f} g (exact {c['toe_exact']:.3f} g, "
                f"{e_toe:+.1%}); lower face max error {e_face:.1%}; interior mean error "
                f"{e_in:.4f} g")
         checks += [(abs(e_toe) < 0.04, f"a/{n}: toe acceleration {e_toe:+.1%} off"),

@@ -452,7 +452,7 @@ def _release_rows(ctx, res_list):
     """The column's acceleration at release (two steps of 1e-5 s, inviscid) against the
     potential flow at t = 0+ (cpmpar.physics.column_release), per resolution: the toe
     particle's a_x, and the mean error over the interior."""
-    from cpmpar.physics.column_release import column_release_acceleration
+    from cpmpar.physics.column_release import column_release_acceleration, compare_release
     acc = column_release_acceleration(A_DB, 2 * A_DB, rho=RHO_W, g=G)
     rows, nums = [], {}
     for n in res_list:
@@ -464,19 +464,10 @@ def _release_rows(ctx, res_list):
         if r["status"] != "completed" or "final_x" not in rec or r["t_reached"] <= 0:
             rows.append([f"a/{n}", status_line(r), "", "", "", ""])
             continue
-        x, u = rec["final_x"], rec["final_u"]
-        a_c = u / (r["t_reached"] * G)
-        a_r = acc(x)
-        face = np.abs(x[:, 0] - (A_DB - sp / 2)) < 1e-3 * sp
-        toe = np.flatnonzero(face)[np.argmin(x[face, 1])] if np.any(face) else None
-        inner = (x[:, 0] < A_DB - 2 * sp) & (x[:, 1] < 2 * A_DB - 2 * sp)
-        e_in = float(np.mean(np.linalg.norm(a_c[inner] - a_r[inner], axis=1)))
-        if toe is None:
-            rows.append([f"a/{n}", "no face particle", "", "", "", f"{e_in:.3f} g"])
-            continue
-        nums[f"a/{n}"] = dict(toe_exact=float(a_r[toe, 0]), toe=float(a_c[toe, 0]), interior_err=e_in)
-        rows.append([f"a/{n}", f"{x[toe, 1] * 1e3:.2f} mm", f"{a_r[toe, 0]:.3f} g", f"{a_c[toe, 0]:.3f} g",
-                     fmt_pct(a_c[toe, 0] / a_r[toe, 0] - 1, 1), f"{e_in:.3f} g"])
+        c = compare_release(rec["final_x"], rec["final_u"] / (r["t_reached"] * G), acc, A_DB, 2 * A_DB, sp)
+        nums[f"a/{n}"] = dict(toe_exact=c["toe_exact"], toe=c["toe"], interior_err=c["interior_err"])
+        rows.append([f"a/{n}", f"{c['toe_y'] * 1e3:.2f} mm", f"{c['toe_exact']:.3f} g", f"{c['toe']:.3f} g",
+                     fmt_pct(c["toe_err"], 1), f"{c['interior_err']:.3f} g"])
     return rows, nums
 
 

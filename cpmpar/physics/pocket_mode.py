@@ -17,15 +17,15 @@ pressure).  With C the flux per unit potential difference, M_w = rho L_R^2 / C. 
 channel of height h_c the channel alone gives rho L_R^2 l_c / h_c, not Eq. 8's rho l_c h_c: a
 channel lower than the right tank is wide makes Eq. 8 overestimate the frequency.
 
-Cell-centred five-point finite differences on a uniform grid of spacing h (m); second-order
-accurate away from re-entrant corners.  No MPI, no files.
+Solved by :func:`cpmpar.physics.laplace_grid.solve_cells` on a uniform grid of spacing h (m).
+No MPI, no files.
 """
 import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
-import scipy.sparse.linalg as spl
+
+from .laplace_grid import solve_cells
 
 
 def eq8_frequency(gamma, p_a0, L_R, H_a0, M_w):
@@ -43,38 +43,12 @@ def surface_flux(water, vented, pocket):
     grid spacing cancels in two dimensions).
     """
     water = np.asarray(water, bool)
-    ny, nx = water.shape
-    idx = -np.ones(water.shape, dtype=np.int64)
-    idx[water] = np.arange(int(water.sum()))
-    n = int(water.sum())
-    diag = np.zeros(n)
-    rhs = np.zeros(n)
-    rows, cols = [], []
-    for dj, di in ((1, 0), (-1, 0), (0, 1), (0, -1)):
-        nb = np.zeros_like(water)
-        src = (slice(max(0, -dj), ny - max(0, dj)), slice(max(0, -di), nx - max(0, di)))
-        dst = (slice(max(0, dj), ny - max(0, -dj)), slice(max(0, di), nx - max(0, -di)))
-        nb[src] = water[dst]
-        both = water & nb
-        a = idx[both]
-        b = np.roll(np.roll(idx, -dj, axis=0), -di, axis=1)[both]
-        rows.append(a)
-        cols.append(b)
-        diag[a] -= 1.0
-    top = np.zeros_like(water)
-    top[:-1] = water[:-1] & ~water[1:]
-    top[-1] = water[-1]
-    for flag, value in ((vented, 0.0), (pocket, 1.0)):
-        f = np.asarray(flag, bool) & top
-        diag[idx[f]] -= 2.0                     # Dirichlet on the face, half a cell away
-        rhs[idx[f]] -= 2.0 * value
-    r = np.concatenate(rows + [np.arange(n)])
-    c = np.concatenate(cols + [np.arange(n)])
-    v = np.concatenate([np.ones(len(x)) for x in rows] + [diag])
-    A = sp.csr_matrix((v, (r, c)), shape=(n, n))
-    phi = spl.spsolve(A.tocsc(), rhs)
-    pf = np.asarray(pocket, bool) & top
-    return float(np.sum(2.0 * (1.0 - phi[idx[pf]])))
+    vented, pocket = np.asarray(vented, bool), np.asarray(pocket, bool)
+    top = np.where(vented, 0.0, np.where(pocket, 1.0, np.nan))
+    phi = solve_cells(water, {"up": top})
+    # the pocket's top faces (cells with no water above)
+    pf = pocket & water & ~np.vstack([water[1:], np.zeros((1, water.shape[1]), bool)])
+    return float(np.sum(2.0 * (1.0 - phi[pf])))
 
 
 @dataclass(frozen=True)
