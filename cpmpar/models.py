@@ -26,6 +26,8 @@ start of log.txt, ``cpmpar check`` and the ``"physics"`` entry of summary.json s
 
 No MPI, no files.
 """
+import numpy as np
+
 from . import geometry
 from .operators import COND_TOL
 from .physics.collision import Collision
@@ -132,7 +134,8 @@ def choose(scene, survey=None):
         # main job's interface air particles blew up at t = 1.5-3.9 s in every variant tried
         # (docs/free_surface.md, "The position correction and compressible air")
         position = num.source_position and form == "mixed" and not phases.compressible
-        src = IncompressibleSource(form, expansion, l0, phases, dim, position=position)
+        src = IncompressibleSource(form, expansion, l0, phases, dim, position=position,
+                                   gravity=float(np.linalg.norm(sc.physics.gravity)))
         pos_why = "source_position = " + ("true, not applied with compressible air"
                                           if num.source_position and phases.compressible
                                           else str(num.source_position).lower())

@@ -416,6 +416,60 @@ def test_disordered_two_layer_stays_near_rest():
     assert first < 1e-3 and last < 0.01 * math.sqrt(G * 0.1), (first, last)
 
 
+def _first_step_speed(sc, dt):
+    from mpi4py import MPI
+    st = Stepper(sc, MPI.COMM_SELF)
+    try:
+        st.step(0.0, dt)
+        return st.max_speed()
+    finally:
+        st.destroy()
+
+
+def test_density_feedback_relaxation_time():
+    """The velocity-form density feedback's relaxation time tau = RELAX sqrt(l0/g): 0.0200 s
+    at the main job's l0 = 0.01 m, so its weight dt / tau is 0.0500 at dt = 1 ms, the MIX
+    per step it replaced there; 0.0141 s at the seed's l0 = 0.005 m.  Without gravity there
+    is no such scale and the weight stays MIX per step (tau None)."""
+    from cpmpar.models import choose
+    from cpmpar.physics import ppe_source
+    sc = scene.load(os.path.join(SCENES, "slosh_connected.toml"))
+    src = choose(sc).source
+    assert src.tau == pytest.approx(0.0200, abs=5e-5) and not src.position
+    assert 1e-3 / src.tau == pytest.approx(ppe_source.MIX, rel=2e-3)
+    fine = choose(scene.load(os.path.join(SCENES, "slosh_connected.toml"),
+                             overrides=["scene.spacing=0.005"])).source
+    assert fine.tau == pytest.approx(0.01413, abs=5e-5)
+    assert "dt / (0.02 s)" in src.describe()
+    nog = ppe_source.IncompressibleSource("mixed", True, 0.01, src.phases, gravity=0.0)
+    assert nog.tau is None and f"{ppe_source.MIX:g} x" in nog.describe()
+
+
+def test_density_feedback_in_the_velocity_does_not_grow_as_dt_shrinks():
+    """With compressible air the density term of the mixed source acts on the velocity
+    (ppe_source: weight dt / tau, tau = RELAX sqrt(l0/g)).  The U-tube at l0 = 0.01 m with
+    its water jittered by +-0.1 l0, at rest: the first step's largest speed is the
+    feedback's push on the jittered water, eps l0 / (kappa tau), the same at dt = 1 ms and
+    dt = 0.125 ms (measured 0.0831 and 0.0825 m/s; gravity's own dt g is 0.0098 and 0.0012
+    m/s).  With the weight MIX per step the push was MIX eps l0 / (kappa dt): 8 times larger
+    at the smaller step (0.0831 and 0.659 m/s), and the main job at the seed's resolution
+    stopped the earlier the smaller its step (docs/free_surface.md)."""
+    import tempfile
+    src = open(os.path.join(SCENES, "u_tube.toml")).read()
+    box = "box = [[0.0, 0.0], [0.3, 0.34]]"
+    assert box in src
+    src = src.replace(box, box + "\njitter = 0.1")
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "u_tube_jitter.toml")
+        open(path, "w").write(src)
+        sc = scene.load(path, overrides=["scene.spacing=0.01"])
+    v1 = _first_step_speed(sc, 1e-3)
+    v8 = _first_step_speed(sc, 1.25e-4)
+    report(f"U-tube jittered, first step: max|u| {v1:.4f} m/s at dt = 1 ms, {v8:.4f} m/s at 0.125 ms")
+    assert v1 > 2 * G * 1e-3, v1           # the feedback's push, well above gravity's dt g
+    assert 0.8 < v8 / v1 < 1.25, (v1, v8)
+
+
 @pytest.mark.timeout(600)
 def test_swaying_two_layer_box_stays_bounded():
     """A hard case: the closed two-layer box (ratio 1000, l0 = 0.01 m) swayed by 5 mm at a

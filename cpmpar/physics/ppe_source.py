@@ -17,6 +17,15 @@ Per unit density, 1/s^2 (the row reads sum_j L_ij (p_j - p_i)/rho_ij = b_i; seed
   and a second solve with the same matrix and preconditioner, source the density term and
   q = 0 at every Dirichlet and boundary row, moves the particles by -dt^2 grad q / rho.  The
   velocity stays divergence-free, so the volume feedback does no work on the flow.
+  Without it (scenes with compressible air) the density term enters the velocity source,
+  and there its weight per step is dt / tau, with the relaxation time
+  tau = ``RELAX`` sqrt(l0 / |g|), instead of ``MIX``: the feedback then corrects a density
+  error at a rate that does not depend on the time step.  With MIX per step the correction
+  rate was MIX / dt, its velocity kick MIX eps l0 / dt for a density error eps, so a smaller
+  step pushed harder: the main job at the seed's resolution stopped at t = 2.63 s with
+  dt = 0.5 ms and at t = 1.21 s with dt = 0.25 ms (docs/free_surface.md).  RELAX = 0.626
+  gives the weight 0.05 at the main job's default l0 = 0.01 m, dt = 1 ms; without gravity
+  the weight is MIX.
 
 No MPI, no files (the halo refresh of the surface flags goes through the step state).
 """
@@ -25,6 +34,7 @@ import numpy as np
 from . import density as dens
 
 MIX = 0.05   # weight of the number-density term in the mixed source
+RELAX = 0.626   # tau / sqrt(l0 / g) of the density term in the velocity source
 
 
 class IncompressibleSource:
@@ -39,8 +49,10 @@ class IncompressibleSource:
     name = "ppe_source"
     phase = "density"
 
-    def __init__(self, form, expansion, l0, phases, dim=2, position=False):
+    def __init__(self, form, expansion, l0, phases, dim=2, position=False, gravity=0.0):
         self.form = form            # "seed", "divergence" or "mixed"
+        # relaxation time of the density term in the velocity source, s (None: MIX per step)
+        self.tau = RELAX * np.sqrt(l0 / gravity) if gravity > 0 else None
         self.expansion = expansion  # the mixed source also corrects expansion in full rows
         self.position = position    # the density term corrects the positions only
         self.phases = phases
@@ -53,7 +65,9 @@ class IncompressibleSource:
             return "number density (seed Eq. 3)"
         if self.form == "divergence":
             return "velocity divergence"
-        return (f"velocity divergence + {MIX:g} x number-density feedback, on compression"
+        rate = (f"{MIX:g} x" if self.position or self.tau is None
+                else f"dt / ({self.tau:.3g} s) x")
+        return (f"velocity divergence + {rate} number-density feedback, on compression"
                 + (" and on expansion in full water rows" if self.expansion else " only")
                 + ("; the feedback corrects positions (second solve)" if self.position else ""))
 
@@ -94,4 +108,5 @@ class IncompressibleSource:
                 s.fl_bq = np.zeros(len(s.F))
                 s.fl_bq[inc] = MIX * src_m
             else:
-                s.fl_b[inc] = src_v + MIX * src_m
+                w = MIX if self.tau is None else dt / self.tau
+                s.fl_b[inc] = src_v + w * src_m
