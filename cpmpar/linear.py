@@ -195,9 +195,7 @@ class PressureSolver:
                      "reason": self._reasons.get(reason, str(reason)), "n": N, "reused": bool(reuse),
                      "retried_its": retried, "fallback": fallback, "stages": stages}
         if reason < 0:
-            r = b.duplicate()
-            A.mult(x, r)
-            r.aypx(-1.0, b)      # r = b - A x, per local row (Pa: the rows are scaled to pascals)
+            r = self._residual(A, b, x)   # per local row (Pa: the rows are scaled to pascals)
             self.last["residual"] = r.array.copy()
             r.destroy()
         b.destroy()
@@ -248,13 +246,13 @@ class PressureSolver:
         self._fresh = True
 
     # ------------------------------------------------------------------------------------
-    def _true_residual(self, A, b, x):
+    @staticmethod
+    def _residual(A, b, x):
+        """r = b - A x, a new Vec (the caller destroys it)."""
         r = b.duplicate()
         A.mult(x, r)
         r.aypx(-1.0, b)
-        nrm = r.norm()
-        r.destroy()
-        return nrm
+        return r
 
     def _stage_ksp(self, name, ksp_type, pc_type, opts_in):
         """The KSP of a fallback stage, created once (options prefix ``ppe_fb_<name>_``, so
@@ -325,7 +323,9 @@ class PressureSolver:
                 # a stage is accepted on its true residual: preonly reports none, and
                 # BiCGStab's recursive residual can claim convergence at a breakdown
                 # (1 iteration, true residual 64 |b| on a singular system)
-                rr = self._true_residual(A, b, x)
+                r = self._residual(A, b, x)
+                rr = r.norm()
+                r.destroy()
                 ok = np.isfinite(rr) and rr <= TRUE_RESIDUAL_SLACK * max(self.cfg.rtol * b.norm(), self.cfg.atol)
                 if not ok:
                     reason = R.DIVERGED_BREAKDOWN

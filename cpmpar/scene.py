@@ -126,9 +126,9 @@ SCHEMA = {
         "shifting": F(BOOL, True, doc="particle shifting for regularity (tangential at and next "
                                       "to the free surface)"),
         "stabilisation": F(BOOL, True, doc="dynamic stabilisation: approaching pairs of "
-                                           "fluid particles (not two compressible ones) closer than "
-                                           "0.8 l0 lose their approach velocity (pairwise, "
-                                           "antisymmetric, dissipative)"),
+                                           "fluid particles closer than 0.8 l0 (compressed air: 0.8 "
+                                           "times its local spacing) lose their approach velocity "
+                                           "(pairwise, antisymmetric, dissipative)"),
         "source_position": F(BOOL, True, doc="the mixed source's density term corrects the positions "
                                              "only (a second solve with the same matrix, "
                                              "x -= dt^2 grad q / rho), so the volume feedback does no "

@@ -272,17 +272,30 @@ def test_connected_tank_rolls_and_rings_2ranks(tmp_path):
 
 
 # ------------------------------------------------------------------------------------------
-def _disordered_equal_density(tmp_path, gradient):
+def _jittered(name, boxes, overrides=()):
+    """Scene ``name`` with its [[fluid]] regions of the given ``boxes`` (their text in the
+    file) jittered by +-0.1 l0, loaded with ``overrides``."""
+    import tempfile
+    src = open(os.path.join(SCENES, name)).read()
+    for box in boxes:
+        line = f"box = {box}"
+        assert line in src, line
+        src = src.replace(line, line + "\njitter = 0.1")
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "jittered_" + name)
+        open(path, "w").write(src)
+        return scene.load(path, overrides=list(overrides))
+
+
+TWO_LAYER_BOXES = ("[[0.0, 0.0], [0.1, 0.1]]", "[[0.0, 0.1], [0.1, 0.2]]")
+
+
+def _disordered_equal_density(gradient):
     """The two-layer box at l0 = 0.01 m with both regions jittered by +-0.1 l0 and the 'air'
     given the water's density and viscosity: two phase labels on one fluid.  Returns
     (max|u| after the first step, max|u| after 0.4 s, or inf if the run failed)."""
     from mpi4py import MPI
-    src = open(os.path.join(SCENES, "two_layer.toml")).read()
-    for box in ("[[0.0, 0.0], [0.1, 0.1]]", "[[0.0, 0.1], [0.1, 0.2]]"):
-        src = src.replace(f"box = {box}", f"box = {box}\njitter = 0.1")
-    path = tmp_path / f"jitter_{gradient}.toml"
-    path.write_text(src)
-    sc = scene.load(str(path), overrides=[
+    sc = _jittered("two_layer.toml", TWO_LAYER_BOXES, [
         "scene.spacing=0.01", "phase.air.density=1000", "phase.air.viscosity=1e-3",
         f"numerics.interface_gradient={gradient}"])
     st = Stepper(sc, MPI.COMM_SELF)
@@ -303,26 +316,26 @@ def _disordered_equal_density(tmp_path, gradient):
 
 
 @pytest.mark.timeout(600)
-def test_disordered_interface_equal_density_pair_form(tmp_path):
+def test_disordered_interface_equal_density_pair_form():
     """With equal densities the pair-density form (seed Eq. 4) is single-phase CPM, so a
     disordered box at rest must stay at rest as one fluid does: the density feedback corrects
     the jittered start's positions, not its velocities (numerics.source_position), so max|u|
     after one step is 2.7e-10 m/s, and after 0.4 s it is below 1e-6 sqrt(g h) (measured
     4.1e-9 m/s).  (Before the position correction the first projection set the particles
     moving at 0.022 m/s, and they relaxed to 0.48 of that in 0.4 s.)"""
-    first, last = _disordered_equal_density(tmp_path, "pair")
+    first, last = _disordered_equal_density("pair")
     assert first < 1e-6 * math.sqrt(G * 0.1) and last < 1e-6 * math.sqrt(G * 0.1), (first, last)
 
 
 @pytest.mark.timeout(600)
 @pytest.mark.xfail(strict=True, reason="the optional same-phase interface gradient is "
                    "unstable on disordered interfaces")
-def test_disordered_interface_equal_density_same_phase(tmp_path):
+def test_disordered_interface_equal_density_same_phase():
     """The same test with the optional same-phase gradient at interface rows: one-sided fits
     there, against the PPE's full-stencil Laplacian, amplify the disorder even at a density
     ratio of 1 (measured: 0.044 m/s after one step, 0.8 m/s at 0.3 s).  This is why the pair
     form (seed Eq. 4) is the default."""
-    first, last = _disordered_equal_density(tmp_path, "same_phase")
+    first, last = _disordered_equal_density("same_phase")
     assert last < 0.6 * first, (first, last)
 
 
@@ -397,14 +410,7 @@ def test_disordered_two_layer_stays_near_rest():
     0.022 m/s, and they had slowed to 0.0125 m/s after 1 s; with the earlier defaults
     (segment pair density, same-phase interface gradient) the run blew up at 0.18 s."""
     from mpi4py import MPI
-    import tempfile
-    src = open(os.path.join(SCENES, "two_layer.toml")).read()
-    for box in ("[[0.0, 0.0], [0.1, 0.1]]", "[[0.0, 0.1], [0.1, 0.2]]"):
-        src = src.replace(f"box = {box}", f"box = {box}\njitter = 0.1")
-    with tempfile.TemporaryDirectory() as d:
-        path = os.path.join(d, "jitter.toml")
-        open(path, "w").write(src)
-        sc = scene.load(path, overrides=["scene.spacing=0.01"])
+    sc = _jittered("two_layer.toml", TWO_LAYER_BOXES, ["scene.spacing=0.01"])
     st = Stepper(sc, MPI.COMM_SELF)
     t, first = 0.0, None
     for k in range(1000):
@@ -454,15 +460,7 @@ def test_density_feedback_in_the_velocity_does_not_grow_as_dt_shrinks():
     m/s).  With the weight MIX per step the push was MIX eps l0 / (kappa dt): 8 times larger
     at the smaller step (0.0831 and 0.659 m/s), and the main job at the seed's resolution
     stopped the earlier the smaller its step (docs/free_surface.md)."""
-    import tempfile
-    src = open(os.path.join(SCENES, "u_tube.toml")).read()
-    box = "box = [[0.0, 0.0], [0.3, 0.34]]"
-    assert box in src
-    src = src.replace(box, box + "\njitter = 0.1")
-    with tempfile.TemporaryDirectory() as d:
-        path = os.path.join(d, "u_tube_jitter.toml")
-        open(path, "w").write(src)
-        sc = scene.load(path, overrides=["scene.spacing=0.01"])
+    sc = _jittered("u_tube.toml", ["[[0.0, 0.0], [0.3, 0.34]]"], ["scene.spacing=0.01"])
     v1 = _first_step_speed(sc, 1e-3)
     v8 = _first_step_speed(sc, 1.25e-4)
     report(f"U-tube jittered, first step: max|u| {v1:.4f} m/s at dt = 1 ms, {v8:.4f} m/s at 0.125 ms")
