@@ -11,6 +11,7 @@ setup(
     version="0.1.0",
     description="Parallel two-phase Consistent Particle Method (Luo, Koh & Bai) on PETSc and MPI",
     packages=find_packages(include=["cpmpar", "cpmpar.*"]),
+    package_data={"cpmpar": ["cost_model.json"]},   # the cost forecast of `cpmpar check`
     python_requires=">=3.11",
     install_requires=["numpy>=1.22", "numba>=0.57,<0.61"],
     extras_require={"test": ["pytest>=7", "pytest-mpi>=0.6", "pytest-timeout>=2", "hypothesis>=6"]},

@@ -2,15 +2,17 @@
 
 Reports the particle counts per phase and kind, their distribution over the ranks of the
 decomposition, a checksum of the global ids (equal on any rank count), a memory estimate
-and the physics models the run would use (:func:`cpmpar.models.choose`), each with its
-reason.
+the physics models the run would use (:func:`cpmpar.models.choose`), each with its
+reason, and the forecast wall time per simulated second on 1, 2 and the given number of
+ranks (:mod:`cpmpar.cost`, calibrated by the accuracy-cost study).
 """
 import numpy as np
 from mpi4py import MPI
 
-from . import geometry
+from . import cost, geometry
 from .models import choose
 from .parallel.decomposition import Decomposition
+from .particles import FLUID
 from .physics.motion import TankMotion
 
 # bytes per particle, measured on the dam break (see docs/performance.md): persistent
@@ -39,7 +41,18 @@ def check(scene, comm):
     total = sum(counts.values())
     mem = total * BYTES_PER_PARTICLE + comm.size * BASE_BYTES_PER_RANK
     models = choose(scene)
-    return {"scene": scene.scene.name, "l0": scene.l0, "counts": counts, "total": total,
+    heavy = int(np.argmax([ph.density for ph in scene.phases]))
+    hy = arrays["xt"][(arrays["kind"] == FLUID) & (arrays["phase"] == heavy), 1]
+    u = cost.speed_scale(scene, hy, scene.walls[0].polygon)
+    n_steps, dt = cost.steps(scene, u)
+    model = cost.load_model()
+    ranks = sorted({1, 2, comm.size})
+    fc = (cost.forecast(model, total, n_steps, scene.time.end, ranks, scene.numerics.radius)
+          if model else None)
+    return {"speed_scale": u, "dt": dt, "steps": n_steps, "automatic_dt": scene.time.dt is None,
+            "forecast": fc, "forecast_error": model.get("error") if model else None,
+            "error_band": cost.error_band(model, scene) if model else None,
+            "scene": scene.scene.name, "l0": scene.l0, "counts": counts, "total": total,
             "physics": models.report(), "physics_lines": models.lines(),
             "ranks": comm.size, "per_rank": per_rank, "gid_sum": gsum, "gid_xor": gx,
             "memory_bytes": mem, "memory_per_rank_bytes": max(per_rank) * BYTES_PER_PARTICLE
@@ -54,6 +67,18 @@ def format_report(r):
                  + f" (global id checksum {r['gid_sum']}:{r['gid_xor']})")
     lines.append(f"memory estimate: {r['memory_bytes'] / 2**20:.0f} MiB in all, "
                  f"{r['memory_per_rank_bytes'] / 2**20:.0f} MiB on the largest rank")
+    lines.append(f"time step: {'automatic, down to ' if r['automatic_dt'] else ''}{r['dt']:.3g} s, "
+                 f"{r['steps']} steps (speed scale {r['speed_scale']:.3g} m/s)")
+    if r["forecast"]:
+        fe = r["forecast_error"] or {}
+        lines.append("forecast (wall s per simulated s, whole run): " + "; ".join(
+            f"{p} rank{'s' if p > 1 else ''} {a:.3g} s/s, {b / 60:.3g} min" for p, (a, b) in r["forecast"].items())
+            + f" (cost model error on the accuracy-cost study's runs: median {100 * fe.get('median', 0):.0f} %,"
+            f" max {100 * fe.get('max', 0):.0f} %)")
+        if r.get("error_band"):
+            lines.append("expected error: " + r["error_band"])
+    else:
+        lines.append("forecast: no cost model (run drivers/accuracy_cost.py to calibrate cpmpar/cost_model.json)")
     lines.append("physics:")
     lines += r["physics_lines"]
     return "\n".join(lines)

@@ -69,7 +69,7 @@ SCHEMA = {
         "end": F(NUM, REQUIRED, _pos, doc="end time, s"),
         "dt": F(OPTNUM, None, _pos, doc="fixed time step, s (give dt or cfl)"),
         "cfl": F(OPTNUM, None, _frac, doc="CFL number for an automatic step"),
-        "dt_max": F(OPTNUM, None, _pos, doc="largest automatic step, s (default 0.25 l0/sqrt(g l0))"),
+        "dt_max": F(OPTNUM, None, _pos, doc="largest automatic step, s (default cfl l0 / sqrt(2 g H), H the height span of the fluid regions)"),
         "dt_min": F(NUM, 1e-8, _pos, doc="an automatic step below this stops the run, s"),
         "accel_limit": F(BOOL, False, doc="also limit the automatic step by 2 cfl sqrt(l0/|a|max)"),
         "cfl_max": F(NUM, 0.5, lambda v: None if 0 < v <= 2 else "must be in (0, 2]",
@@ -786,3 +786,16 @@ def _region_outline(fr):
 def with_overrides(scene, **sections):
     """A copy of ``scene`` with whole sections replaced (used by tests and drivers)."""
     return replace(scene, **sections)
+
+
+def default_dt_max(scene):
+    """The automatic step's cap when time.dt_max is left out: cfl l0 / sqrt(2 g H), s, with H
+    the height span of the fluid regions (the free-fall speed from their top to their
+    bottom; g = 9.81 m/s^2 in a scene without gravity)."""
+    g = math.sqrt(sum(v * v for v in scene.physics.gravity)) or 9.81
+    ys = []
+    for fr in scene.fluids:
+        pts = fr.box if fr.box is not None else fr.polygon
+        ys += [p[1] for p in pts]
+    H = max(max(ys) - min(ys), scene.l0)
+    return scene.time.cfl * scene.l0 / math.sqrt(2 * g * H)

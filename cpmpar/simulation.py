@@ -42,7 +42,7 @@ from .io.logs import setup_logging
 from .io.probes import ProbeWriter
 from .io.rundir import RunLock, check_owner
 from .io.summary import write_summary
-from .scene import OutputCfg, SCHEMA
+from .scene import OutputCfg, SCHEMA, default_dt_max
 from .stepper import Stepper
 
 EXIT_OK = 0
@@ -231,15 +231,8 @@ class Simulation:
         return dt
 
     def default_dt_max(self):
-        """cfl l0 / sqrt(2 g H), H the height span of the fluid regions (free-fall speed)."""
-        sc = self.scene
-        g = float(np.linalg.norm(sc.physics.gravity)) or 9.81
-        ys = []
-        for fr in sc.fluids:
-            pts = fr.box if fr.box is not None else fr.polygon
-            ys += [p[1] for p in pts]
-        H = max(max(ys) - min(ys), sc.l0)
-        return sc.time.cfl * sc.l0 / math.sqrt(2 * g * H)
+        """time.dt_max when the scene leaves it out (:func:`cpmpar.scene.default_dt_max`)."""
+        return default_dt_max(self.scene)
 
     # ------------------------------------------------------------------------------------
     def write_fields(self):
