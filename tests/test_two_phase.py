@@ -148,6 +148,31 @@ def test_piston_air_mass_and_gas_law(piston_runs):
         assert np.allclose(f["rho"][air], want, rtol=1e-12, atol=0)
 
 
+@pytest.mark.timeout(600)
+def test_piston_frequency_converges_in_dt():
+    """A smaller step must not move the answer away.  The piston at L/20 (l0 = 0.05 m, a tube
+    two particles wide), three periods at dt = 1 ms and 0.25 ms: the two frequencies agree
+    within 0.5 % (measured 1.9791 and 1.9765 Hz, -0.13 %), each within 2 % of the air spring.
+    When the velocity-form density feedback also acted in the water rows next to the air it
+    gave 1.9907 and 2.0188 Hz (+1.4 %; at L/40 2.0055 / 2.0085 / 2.0144 Hz at 1 / 0.5 /
+    0.25 ms, docs/two_phase.md)."""
+    from mpi4py import MPI
+    geo = ["scene.spacing=0.05", "wall.0.polygon=[[0,0],[0.1,0],[0.1,2.5],[0,2.5]]",
+           "fluid.0.box=[[0,0],[0.1,1.0]]", "fluid.1.box=[[0,1.0],[0.1,2.0]]", "time.end=1.5"]
+    f = {}
+    for dt in (1e-3, 2.5e-4):
+        sc, st, t, hist = _run(os.path.join(SCENES, "piston.toml"), geo + [f"time.dt={dt}"], MPI.COMM_SELF,
+                               every=1)
+        st.destroy()
+        tt = np.array([h[0] for h in hist])
+        p_air = np.array([h[1][0] for h in hist])
+        f_th = math.sqrt(1.4 * (sc.physics.p_atm + p_air.mean()) / 1000.0) / (2 * math.pi)
+        f[dt] = _frequency(tt, p_air)
+        assert abs(f[dt] / f_th - 1) < 0.02, (dt, f[dt], f_th)
+    report(f"piston L/20: f = {f[1e-3]:.4f} Hz (dt 1 ms), {f[2.5e-4]:.4f} Hz (0.25 ms)")
+    assert abs(f[2.5e-4] / f[1e-3] - 1) < 0.005, f
+
+
 # ------------------------------------------------------------------------------------------
 @pytest.mark.timeout(600)
 def test_mixed_scene_at_rest():
@@ -456,7 +481,8 @@ def test_density_feedback_in_the_velocity_does_not_grow_as_dt_shrinks():
     (ppe_source: weight dt / tau, tau = RELAX sqrt(l0/g)).  The U-tube at l0 = 0.01 m with
     its water jittered by +-0.1 l0, at rest: the first step's largest speed is the
     feedback's push on the jittered water, eps l0 / (kappa tau), the same at dt = 1 ms and
-    dt = 0.125 ms (measured 0.0831 and 0.0825 m/s; gravity's own dt g is 0.0098 and 0.0012
+    dt = 0.125 ms (measured 0.0688 and 0.0684 m/s, the rows next to the air taking no
+    feedback; 0.0831 and 0.0825 m/s when they took it; gravity's own dt g is 0.0098 and 0.0012
     m/s).  With the weight MIX per step the push was MIX eps l0 / (kappa dt): 8 times larger
     at the smaller step (0.0831 and 0.659 m/s), and the main job at the seed's resolution
     stopped the earlier the smaller its step (docs/free_surface.md)."""

@@ -25,7 +25,12 @@ Per unit density, 1/s^2 (the row reads sum_j L_ij (p_j - p_i)/rho_ij = b_i; seed
   step pushed harder: the main job at the seed's resolution stopped at t = 2.63 s with
   dt = 0.5 ms and at t = 1.21 s with dt = 0.25 ms (docs/free_surface.md).  RELAX = 0.626
   gives the weight 0.05 at the main job's default l0 = 0.01 m, dt = 1 ms; without gravity
-  the weight is MIX.
+  the weight is MIX.  In this form the rows with a compressible neighbour take no density
+  term: there a surplus of neighbours is the gas's compression, and feeding it back tied the
+  water's volume correction to the gas spring, so that the piston's frequency moved away as
+  the step shrank (scenes/piston.toml at L/40, three periods: 2.0055 / 2.0085 / 2.0144 Hz
+  at dt = 1 / 0.5 / 0.25 ms with that term, 1.9986 / 1.9978 / 1.9988 Hz without;
+  docs/two_phase.md).
 
 No MPI, no files (the halo refresh of the surface flags goes through the step state).
 """
@@ -69,7 +74,8 @@ class IncompressibleSource:
                 else f"dt / ({self.tau:.3g} s) x")
         return (f"velocity divergence + {rate} number-density feedback, on compression"
                 + (" and on expansion in full water rows" if self.expansion else " only")
-                + ("; the feedback corrects positions (second solve)" if self.position else ""))
+                + ("; the feedback corrects positions (second solve)" if self.position
+                   else "; none in rows next to compressible air"))
 
     def _full_rows(self, s):
         """Rows among the heavy-phase rows whose stencil holds no free-surface row, no
@@ -108,5 +114,10 @@ class IncompressibleSource:
                 s.fl_bq = np.zeros(len(s.F))
                 s.fl_bq[inc] = MIX * src_m
             else:
+                if np.any(s.ps["comp"] == 1):
+                    # next to compressible air a surplus of neighbours is the gas's
+                    # compression, not the water's: no feedback in those rows
+                    near = s.st.has_kind_neighbour(s.ps["comp"], 1)
+                    src_m = np.where(near[inc], 0.0, src_m)
                 w = MIX if self.tau is None else dt / self.tau
                 s.fl_b[inc] = src_v + w * src_m

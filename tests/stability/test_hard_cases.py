@@ -152,7 +152,7 @@ def _still_two_layer(comm, tmp):
 # ------------------------------------------------------------------------------------------
 # (c) a water column driven into a closed air pocket: the Bagnold piston
 
-BAGNOLD_U = 9.07   # m/s: the speed that takes the piston's pocket to 3 p0 (bagnold_peak)
+BAGNOLD_U = 9.15   # m/s: the energy balance (bagnold_peak) takes the pocket to 3.034 p0
 
 
 def bagnold_peak(U, rho=998.2, L=1.0, D=1.0, p0=110000.0, p_atm=101325.0, g=9.81, gamma=1.4):
@@ -177,12 +177,12 @@ def _bagnold_sets(end):
 
 def _bagnold(comm, tmp):
     """scenes/piston.toml (1 m of air at 110 kPa under 1 m of water in a slip tube, l0 =
-    L/80) with the water column started downwards at 9.07 m/s, to t = 0.12 s (the peak at
-    0.085-0.088 s and the start of the rebound; the rebound's failure, held by the strict
-    xfail below, comes as early as t = 0.130 s on 2 ranks).  Bounds: the air sensor's peak
-    absolute pressure at least 3 p0 and within 5 % of the Bagnold energy balance (3.003 p0 =
-    330.4 kPa); after the peak the pressure falls by at least a fifth (the rebound has
-    begun: serially 0.741 of the peak at 0.12 s).  The energy
+    L/80) with the water column started downwards at 9.15 m/s, to t = 0.12 s (the peak at
+    0.087-0.088 s and the start of the rebound; the rebound's failure, held by the strict
+    xfail below, comes as early as t = 0.155 s on 2 ranks).  Bounds: the air sensor's peak
+    absolute pressure at least 3 p0 and within 5 % of the Bagnold energy balance (3.034 p0 =
+    333.7 kPa; measured 3.032 / 3.025 p0 on 1 / 2 ranks); after the peak the pressure falls by
+    at least a fifth (the rebound has begun: 0.74 of the peak at 0.12 s).  The energy
     budget is reported, not asserted here: the run gains about a fifth of the impact's
     kinetic energy (docs/robustness.md); test_bagnold_rebound_completes_within_budget
     holds the bound."""
@@ -210,13 +210,13 @@ def _impact_energy(rho=998.2, L=1.0, width=0.025):
     return 0.5 * rho * L * width * BAGNOLD_U ** 2
 
 
-@pytest.mark.xfail(strict=True, reason="the Bagnold piston's rebound stops the run at t = 0.13-0.23 s, "
+@pytest.mark.xfail(strict=True, reason="the Bagnold piston's rebound stops the run at t = 0.155-0.164 s, "
                                        "and it gains energy (docs/robustness.md)")
 def test_bagnold_rebound_completes_within_budget(tmp_path, comm):
     """The same Bagnold piston to t = 0.4 s, through the rebound and the second compression:
     it completes, and its energy (kinetic + potential + the gas's, inviscid here) ends no
     more than 2 % of the impact's kinetic energy above the start's.  Today it stops at
-    t = 0.232 s serially and at 0.130 s on 2 ranks (CFL retries exhausted)."""
+    t = 0.164 s serially and at 0.155 s on 2 ranks (CFL retries exhausted)."""
     code, summ, _, _, err, _ = _run(comm, os.path.join(str(tmp_path), "bagnold_long"), "piston.toml",
                                     _bagnold_sets(0.4))
     ok = code == 0
