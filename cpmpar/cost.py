@@ -28,6 +28,7 @@ import numpy as np
 
 ACCEL = 2.0      # u(t) <= ACCEL g t after a release from rest (see above)
 RADIUS_REF = 2.1  # the default stencil radius r_e / l0 of the c1 term
+MAX_CELLS = 2_000_000   # the rest level's grid is coarsened beyond this
 MODEL_FILE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "cost_model.json")
 
 
@@ -55,6 +56,9 @@ def rest_level(poly, l0, n_heavy, bottom):
     from .polygon import points_in_polygon
     poly = np.asarray(poly, float)
     lo, hi = poly.min(axis=0), poly.max(axis=0)
+    # at most MAX_CELLS cells: a coarser grid of cells of k^2 l0^2 holds n_heavy / k^2 of them
+    k = max(1.0, math.sqrt((hi[0] - lo[0]) * (hi[1] - max(lo[1], bottom)) / l0 ** 2 / MAX_CELLS))
+    l0, n_heavy = l0 * k, int(round(n_heavy / k ** 2))
     xs = np.arange(lo[0] + l0 / 2, hi[0], l0)
     ys = np.arange(max(lo[1], bottom) + l0 / 2, hi[1], l0)
     g = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)

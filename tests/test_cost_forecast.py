@@ -47,6 +47,8 @@ def test_rest_level_of_a_rectangle():
         lvl = cost.rest_level(poly, 0.01, n, 0.0)
         want = math.ceil(n / 100) * 0.01          # whole rows of 100 cells
         assert lvl == pytest.approx(want, abs=1e-12), (n, lvl)
+    # 1e8 cells of 1e-4 m: the grid is coarsened to 2e6 cells, the level stays a quarter
+    assert cost.rest_level(poly, 1e-4, 25_000_000, 0.0) == pytest.approx(0.25, abs=1e-3)
 
 
 def test_speed_scale_dambreak_column():
