@@ -2,16 +2,17 @@
 and P ranks, before any work.
 
     whole run           s0 + steps T(N, P)
-    wall per step       T(N, P) = c0 + (c1 + c2 ((r_e / 2.1 l0)^2 - 1)) N / (P E(P)),  E(P) = E2^log2(P)
+    wall per step       T(N, P) = c0 + c0p [P > 1] + (c1 + c2 ((r_e / 2.1 l0)^2 - 1)) N / (P E(P)),
+                        E(P) = E2^log2(P)
     steps               end / time.dt; or the steps of dt(t) = min(dt_max, cfl l0 / u(t)),
                         u(t) = min(U, ACCEL g t), U = max(2 sqrt(g h), wall speed of the motion)
 
 N is the number of particles of every kind (water, air, wall, dummy) and r_e the stencil
-radius (the pairs per particle grow as r_e^2).  s0 (start-up, s), c0 (s per step), c1 and c2
-(s per particle-step) are fitted to the accuracy-cost study's serial runs, E2 is the 2-rank
-parallel efficiency the study measured on its 2-rank runs (validation/accuracy_cost.py writes
-them, with the forecast's error on the study's own runs, into cost_model.json beside this
-module).  h is the height of the heavy fluid above its level at rest (the level that holds
+radius (the pairs per particle grow as r_e^2).  s0 (start-up, s), c0 (s per step), c0p (the
+collectives' share of a step on more than one rank, s), c1 and c2 (s per particle-step) are
+fitted to the accuracy-cost study's runs, with E2 the 2-rank parallel efficiency of `make
+bench`'s step (validation/accuracy_cost.py writes them, with the forecast's error on the
+study's own runs, into cost_model.json beside this module).  h is the height of the heavy fluid above its level at rest (the level that holds
 its area at the bottom of the tank): 2 sqrt(g h) is the front speed of a dam break of that
 height.  A sloshing or still tank has h of a few millimetres and steps at dt_max.  A flow
 released from rest reaches that speed only gradually: u(t) <= ACCEL g t, with ACCEL = 2 set
@@ -47,7 +48,7 @@ def step_wall(model, n, ranks, radius=RADIUS_REF):
     ``radius`` (r_e / l0)."""
     eff = model["e2"] ** math.log2(ranks) if ranks > 1 else 1.0
     c1 = model["c1"] + model.get("c2", 0.0) * ((radius / RADIUS_REF) ** 2 - 1.0)
-    return model["c0"] + c1 * n / (ranks * eff)
+    return model["c0"] + (model.get("c0p", 0.0) if ranks > 1 else 0.0) + c1 * n / (ranks * eff)
 
 
 def rest_level(poly, l0, n_heavy, bottom):

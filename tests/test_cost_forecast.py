@@ -81,12 +81,12 @@ def test_speed_scale_still_water_and_sway():
 
 
 def test_forecast_formula():
-    m = {"s0": 1.0, "c0": 2e-3, "c1": 5e-6, "c2": 2e-6, "e2": 0.8}
+    m = {"s0": 1.0, "c0": 2e-3, "c0p": 1e-3, "c1": 5e-6, "c2": 2e-6, "e2": 0.8}
     n, steps, end = 10000, 500, 0.5
     fc = cost.forecast(m, n, steps, end, ranks=(1, 2, 4))
     t1 = 2e-3 + 5e-6 * n
-    t2 = 2e-3 + 5e-6 * n / (2 * 0.8)
-    t4 = 2e-3 + 5e-6 * n / (4 * 0.8 ** 2)
+    t2 = 3e-3 + 5e-6 * n / (2 * 0.8)
+    t4 = 3e-3 + 5e-6 * n / (4 * 0.8 ** 2)
     for p, t in ((1, t1), (2, t2), (4, t4)):
         assert fc[p][0] == pytest.approx(t * steps / end, rel=1e-12)
         assert fc[p][1] == pytest.approx(1.0 + t * steps, rel=1e-12)
@@ -148,23 +148,24 @@ def test_observed_orders():
 
 
 def test_cost_model_fit_recovers_known_coefficients():
-    """Synthetic runs with wall = s0 + steps (c0 + c1 N) serially and c1 N / (2 E2) on 2 ranks
-    (E2 on the fit's grid of 0.005)."""
+    """Synthetic runs with wall = s0 + steps (c0 + c1 N) serially and
+    s0 + steps (c0 + c0p + c1 N / (2 E2)) on 2 ranks: recovered with E2 given (the benchmark's)
+    and with E2 scanned (on the fit's grid of 0.005)."""
     from validation.accuracy_cost import fit_cost_model
-    s0, c0, c1, c2, e2 = 1.5, 2e-3, 6e-6, 3e-6, 0.75
+    s0, c0, c0p, c1, c2, e2 = 1.5, 2e-3, 1e-3, 6e-6, 3e-6, 0.75
     rows = []
     for n in (500, 2000, 8000):
         for steps in (300, 1200):
             for r in (2.1, 2.6):
                 rows.append(dict(ranks=1, status="completed", steps=steps, particles=n, radius=r,
                                  wall_s=s0 + steps * (c0 + (c1 + c2 * ((r / 2.1) ** 2 - 1)) * n)))
-    for n in (4000, 16000):
+    for n in (4000, 16000, 64000):
         rows.append(dict(ranks=2, status="completed", steps=1000, particles=n,
-                         wall_s=s0 + 1000 * (c0 + c1 * n / (2 * e2))))
-    m = fit_cost_model(rows)
-    assert m["s0"] == pytest.approx(s0, rel=1e-8) and m["c0"] == pytest.approx(c0, rel=1e-8)
-    assert m["c1"] == pytest.approx(c1, rel=1e-8) and m["e2"] == pytest.approx(e2, rel=1e-8)
-    assert m["c2"] == pytest.approx(c2, rel=1e-8)
+                         wall_s=s0 + 1000 * (c0 + c0p + c1 * n / (2 * e2))))
+    for m in (fit_cost_model(rows, e2), fit_cost_model(rows)):
+        assert m["s0"] == pytest.approx(s0, rel=1e-8) and m["c0"] == pytest.approx(c0, rel=1e-8)
+        assert m["c1"] == pytest.approx(c1, rel=1e-8) and m["e2"] == pytest.approx(e2, rel=1e-8)
+        assert m["c2"] == pytest.approx(c2, rel=1e-8) and m["c0p"] == pytest.approx(c0p, rel=1e-7)
 
 
 def test_study_configurations_change_one_knob():
@@ -190,3 +191,17 @@ def test_refinement_defects_are_flagged():
     assert refinement_defects(rows, "sloshing") == []
     rows.append(dict(base, knob="l0", l0=0.0125, err=0.02))
     assert refinement_defects(rows, "sloshing") == [("l0", 0.025, 0.0125, 0.017, 0.02)]
+
+
+def test_bench_efficiency_from_a_results_file(tmp_path):
+    """E2 = core-µs serially / core-µs on 2 ranks, the median over the benchmark's cases."""
+    import json
+    from validation.accuracy_cost import bench_efficiency
+    step = lambda ranks, us: {"particles": 1000 * ranks, "us_per_particle_step_core": us}   # noqa: E731
+    b = {"step": {"1": {"cases": [dict(step(1, 5.0), particles=2e4), dict(step(1, 6.0), particles=1e5)]},
+                  "2": {"cases": [dict(step(2, 6.25), particles=2e4), dict(step(2, 8.0), particles=1e5)]}},
+         "connected": {"1": {"cases": [step(1, 4.0)]}, "2": {"cases": [step(2, 5.0)]}}}
+    f = tmp_path / "results.json"
+    f.write_text(json.dumps(b))
+    assert bench_efficiency(str(f)) == pytest.approx(0.8, rel=1e-12)      # 0.8, 0.75, 0.8
+    assert bench_efficiency(str(tmp_path / "none.json")) is None

@@ -47,7 +47,7 @@ class Case:
     the quantity it measures and the reference it is compared with."""
     name: str
     scene: str
-    ranks: int
+    ranks: int            # the default rank count (a "ranks" knob overrides it)
     base: list            # overrides every run gets
     default: dict         # knob -> value of the default configuration
     sweeps: dict          # mode -> {knob: [values]}
@@ -93,17 +93,17 @@ CASES = [
          0.02, dict(quick=0.214, full=0.45)),
     Case("connected", "slosh_connected.toml", 2, ["output.fields_every=0", "motion.type=none",
                                                   f"phase.air.p0={101325.0 + RING_DP}"],
-         dict(l0=0.01, dt=1e-3, rtol=1e-8, linearisation="current"),
-         {"quick": dict(l0=[0.0125, 0.01], dt=[5e-4], linearisation=["initial"]),
+         dict(l0=0.01, dt=1e-3, rtol=1e-8, linearisation="current", ranks=2),
+         {"quick": dict(l0=[0.0125, 0.01], dt=[5e-4], linearisation=["initial"], ranks=[1]),
           "full": dict(l0=[0.0125, 0.01, 0.0075, 0.005], dt=[2e-3, 5e-4, 2.5e-4], rtol=[1e-4],
-                       linearisation=["initial"])},
+                       linearisation=["initial"], ranks=[1])},
          "|f / f_pf - 1|, the pocket ringing at rest", "the at-rest potential-flow model (cpmpar.reference.pocket_mode)",
          0.03, dict(quick=0.3, full=0.4)),
     # the main job (drivers/slosh.py): the tank rolled at resonance, P_A1's ringing after the impact
     Case("connected_roll", "slosh_connected.toml", 2, ["output.fields_every=0"],
-         dict(l0=0.01, dt=1e-3, rtol=1e-8),
+         dict(l0=0.01, dt=1e-3, rtol=1e-8, ranks=2),
          {"quick": dict(l0=[0.0125, 0.01]),
-          "full": dict(l0=[0.0125, 0.01, 0.0075, 0.005], dt=[5e-4], rtol=[1e-4])},
+          "full": dict(l0=[0.0125, 0.01, 0.0075, 0.005], dt=[5e-4], rtol=[1e-4], ranks=[1])},
          "|f / f_Eq8 - 1|, P_A1's dominant frequency after t = 3.1 s",
          "seed Eq. 8 at the adopted water mass (cpmpar.reference.pocket_mode)", 0.05, dict(quick=4.0, full=4.0)),
 ]
@@ -136,7 +136,9 @@ def knob_overrides(case, knobs):
 
 
 def configurations(case, mode):
-    """[(label, knob changed, knobs)] of a case: the default, then one knob at a time."""
+    """[(label, knob changed, knobs)] of a case: the default, then one knob at a time (a
+    "ranks" knob runs the same configuration on another rank count: the cost of the same
+    answer)."""
     out = [("default", "default", dict(case.default))]
     for knob, values in case.sweeps[mode].items():
         for v in values:
@@ -267,12 +269,34 @@ def richardson_order(h, q):
     return float(math.log(d1 / d2) / math.log(r1))
 
 
-def fit_cost_model(rows):
+def bench_efficiency(path=os.path.join(ROOT, "bench", "results.json")):
+    """The 2-rank parallel efficiency of `make bench`'s step (core-µs per particle-step
+    serially over that on 2 ranks; the median over its dam-break sizes and the connected
+    tank), or None without a benchmark file."""
+    try:
+        with open(path) as fh:
+            b = json.load(fh)
+    except (OSError, ValueError):
+        return None
+    eff = []
+    one = {c["particles"]: c for c in b.get("step", {}).get("1", {}).get("cases", [])}
+    for c in b.get("step", {}).get("2", {}).get("cases", []):
+        if c["particles"] in one:
+            eff.append(one[c["particles"]]["us_per_particle_step_core"] / c["us_per_particle_step_core"])
+    con = {k: (v.get("cases") or [v])[0] for k, v in b.get("connected", {}).items()}
+    if "1" in con and "2" in con:
+        eff.append(con["1"]["us_per_particle_step_core"] / con["2"]["us_per_particle_step_core"])
+    return float(np.median(eff)) if eff else None
+
+
+def fit_cost_model(rows, e2=None):
     """Least-squares fit (in relative error) of
-    wall = s0 + steps (c0 + (c1 + c2 ((r/2.1)^2 - 1)) N / (P E)), E = 1 serially and E2 on
-    2 ranks, to every completed run (s0: start-up; c0, c1, c2: the per-step cost, r the
-    stencil radius r_e / l0; each clipped at zero).  E2 is scanned over (0.2, 1.2] and the
-    others solved linearly for each.  Returns the model dict of :mod:`cpmpar.cost`."""
+    wall = s0 + steps (c0 + c0p [P > 1] + (c1 + c2 ((r/2.1)^2 - 1)) N / (P E)), E = 1
+    serially and E2 on 2 ranks, to every completed run (s0: start-up; c0: the per-step cost,
+    c0p its collectives' share on more than one rank; c1, c2 the per-particle cost, r the
+    stencil radius r_e / l0; each clipped at zero).  E2 is given (the benchmark's, from
+    :func:`bench_efficiency`), or else scanned over (0.2, 1.2].  Returns the model dict of
+    :mod:`cpmpar.cost`."""
     from cpmpar.cost import RADIUS_REF
     ok = [q for q in rows if q["status"] == "completed" and q["steps"] > 0]
     rad = np.array([((q.get("radius") or RADIUS_REF) / RADIUS_REF) ** 2 - 1 for q in ok])
@@ -281,19 +305,24 @@ def fit_cost_model(rows):
     pr = np.array([q["ranks"] for q in ok])
     b = np.array([q["wall_s"] for q in ok])
     w = 1.0 / np.maximum(b, 1e-3)
+    par = pr > 1
     best = None
-    grid = np.arange(0.2, 1.2001, 0.005) if np.any(pr > 1) else [1.0]
-    for e2 in grid:
-        eff = np.where(pr > 1, pr * e2 ** np.log2(np.maximum(pr, 1)), 1.0)
-        A = np.column_stack([np.ones_like(st), st, st * n / eff, st * n * rad / eff])
+    given = bool(e2)
+    grid = [e2] if given else (np.arange(0.2, 1.2001, 0.005) if np.any(par) else [1.0])
+    for e in grid:
+        eff = np.where(par, pr * e ** np.log2(np.maximum(pr, 1)), 1.0)
+        A = np.column_stack([np.ones_like(st), st, st * par, st * n / eff, st * n * rad / eff])
+        if not np.any(par):
+            A[:, 2] = 0.0
         coef, *_ = np.linalg.lstsq(A * w[:, None], b * w, rcond=None)
         coef = np.maximum(coef, 0.0)
         res = float(np.sum(((A @ coef) * w - 1.0) ** 2))
         if best is None or res < best[0]:
-            best = (res, float(e2), coef)
-    _, e2, (s0, c0, c1, c2) = best
-    return {"s0": float(s0), "c0": float(c0), "c1": float(c1), "c2": float(c2), "e2": e2 if np.any(pr > 1) else 0.5,
-            "n_serial_runs": int(np.sum(pr == 1)), "n_parallel_runs": int(np.sum(pr > 1))}
+            best = (res, float(e), coef)
+    _, e2, (s0, c0, c0p, c1, c2) = best
+    return {"s0": float(s0), "c0": float(c0), "c0p": float(c0p), "c1": float(c1), "c2": float(c2),
+            "e2": e2, "e2_from": "make bench" if given else "the fit",
+            "n_serial_runs": int(np.sum(~par)), "n_parallel_runs": int(np.sum(par))}
 
 
 def forecast_errors(model, rows):
@@ -330,19 +359,19 @@ def run_study(mode, only=None, reuse=False, analyse_only=False):
         for label, knob, knobs in configurations(case, mode):
             ov = case.base + [f"time.end={case.end[mode]:g}"] + knob_overrides(case, knobs)
             measure_keys = ("front",) if case.name == "dambreak" else ()
-            r = ctx.run(f"{case.name}_{label}", case.scene, ov, ranks=case.ranks, measure=measure_keys,
+            ranks = knobs.get("ranks", case.ranks)
+            r = ctx.run(f"{case.name}_{label}", case.scene, ov, ranks=ranks, measure=measure_keys,
                         every=0.005 if case.name == "dambreak" else 0.0)
             qty, err, extra = measure(case, r)
             sw = r["rec"].get("step_wall", np.zeros(0))
-            rows.append(dict(case=case.name, label=label, knob=knob, scene=case.scene, overrides=ov,
-                             ranks=case.ranks, status=r["status"], t_reached=r["t_reached"], end=case.end[mode],
+            rows.append(dict(case=case.name, label=label, knob=knob, scene=case.scene, overrides=ov, status=r["status"], t_reached=r["t_reached"], end=case.end[mode],
                              steps=int(r.get("steps") or 0),
                              particles=int(sum((r.get("counts") or {}).values())),
                              wall_s=float(r.get("wall_s") or 0.0),
                              step_wall_mean=float(np.mean(sw)) if len(sw) else math.nan,
                              quantity=qty, err=err, mm_err=extra.get("mm_err", math.nan),
-                             _x=extra, **{k: v for k, v in knobs.items()}))
-            rows[-1]["core_s"] = rows[-1]["wall_s"] * case.ranks
+                             _x=extra, **{"ranks": ranks, **knobs}))
+            rows[-1]["core_s"] = rows[-1]["wall_s"] * ranks
     _dambreak_errors(rows)
     return rows
 
@@ -509,16 +538,19 @@ def write_doc(rows, model, fc_err, mode, path, fig_path, csv_path):
     if model:
         errs = np.array([abs(e["err"]) for e in fc_err]) if fc_err else np.zeros(0)
         lines += ["## The cost forecast of `cpmpar check`", "",
-                  "`cpmpar/cost.py`: wall = s0 + steps (c0 + (c1 + c2 ((r_e / 2.1 l0)^2 - 1)) N / (P E2^log2 P)), "
-                  "fitted to all this study's runs, serial and on 2 ranks (least squares in relative error). "
+                  "`cpmpar/cost.py`: wall = s0 + steps (c0 + c0p [P > 1] + (c1 + c2 ((r_e / 2.1 l0)^2 - 1)) N "
+                  "/ (P E2^log2 P)), fitted to all this study's runs, serial and on 2 ranks (least squares in "
+                  f"relative error), with the 2-rank efficiency E2 from {model.get('e2_from', 'the fit')}. "
                   "The steps come from the scene alone: end / time.dt, or the clock of "
                   "dt(t) = min(dt_max, cfl l0 / u(t)), u(t) = min(U, 2 g t), U = max(2 sqrt(g h), wall speed), "
                   "h the heavy fluid's height above its level at rest. The runs are short (2-60 s), so the "
                   "machine's other load moves their wall times by up to a few tens of per cent.",
                   "",
-                  md_table(["s0 (s)", "c0 (s per step)", "c1 (µs per particle-step)", "c2 (µs)", "E2", "serial runs",
+                  md_table(["s0 (s)", "c0 (s per step)", "c0p (s per step)", "c1 (µs per particle-step)", "c2 (µs)",
+                            "E2", "serial runs",
                             "2-rank runs", "median \\|error\\|", "max \\|error\\|"],
-                           [[f"{model['s0']:.2f}", f"{model['c0']:.2e}", f"{1e6 * model['c1']:.2f}",
+                           [[f"{model['s0']:.2f}", f"{model['c0']:.2e}", f"{model['c0p']:.2e}",
+                             f"{1e6 * model['c1']:.2f}",
                              f"{1e6 * model['c2']:.2f}",
                              f"{model['e2']:.2f}", model["n_serial_runs"], model["n_parallel_runs"],
                              _pct(float(np.median(errs)) if len(errs) else math.nan),
@@ -572,7 +604,7 @@ def main(mode="quick", only=None, reuse=False, analyse_only=False):
     else:
         csv_path, doc, fig = CSV.format(mode=mode), DOC, FIG
     write_csv(rows, csv_path)
-    model = fit_cost_model(rows)
+    model = fit_cost_model(rows, bench_efficiency())
     fc = forecast_errors(model, rows)
     plot(rows, fig)
     write_doc(rows, model, fc, mode, doc, fig, csv_path)
