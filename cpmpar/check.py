@@ -12,7 +12,6 @@ from mpi4py import MPI
 from . import cost, geometry
 from .models import choose
 from .parallel.decomposition import Decomposition
-from .particles import FLUID
 from .physics.motion import TankMotion
 
 # bytes per particle, measured on the dam break (see docs/performance.md): persistent
@@ -41,16 +40,10 @@ def check(scene, comm):
     total = sum(counts.values())
     mem = total * BYTES_PER_PARTICLE + comm.size * BASE_BYTES_PER_RANK
     models = choose(scene)
-    heavy = int(np.argmax([ph.density for ph in scene.phases]))
-    hy = arrays["xt"][(arrays["kind"] == FLUID) & (arrays["phase"] == heavy), 1]
-    u = cost.speed_scale(scene, hy, scene.walls[0].polygon)
-    n_steps, dt = cost.steps(scene, u)
     model = cost.load_model()
-    ranks = sorted({1, 2, comm.size})
-    fc = (cost.forecast(model, total, n_steps, scene.time.end, ranks, scene.numerics.radius)
-          if model else None)
-    return {"speed_scale": u, "dt": dt, "steps": n_steps, "automatic_dt": scene.time.dt is None,
-            "forecast": fc, "forecast_error": model.get("error") if model else None,
+    fc = cost.scene_forecast(scene, arrays, model, sorted({1, 2, comm.size}))
+    return {**fc, "automatic_dt": scene.time.dt is None,
+            "forecast_error": model.get("error") if model else None,
             "error_band": cost.error_band(model, scene) if model else None,
             "scene": scene.scene.name, "l0": scene.l0, "counts": counts, "total": total,
             "physics": models.report(), "physics_lines": models.lines(),

@@ -12,9 +12,9 @@ radius (the pairs per particle grow as r_e^2).  s0 (start-up, s), c0 (s per step
 collectives' share of a step on more than one rank, s), c1 and c2 (s per particle-step) are
 fitted to the accuracy-cost study's runs, with E2 the 2-rank parallel efficiency of `make
 bench`'s step (validation/accuracy_cost.py writes them, with the forecast's error on the
-study's own runs, into cost_model.json beside this module).  h is the height of the heavy fluid above its level at rest (the level that holds
-its area at the bottom of the tank): 2 sqrt(g h) is the front speed of a dam break of that
-height.  A sloshing or still tank has h of a few millimetres and steps at dt_max.  A flow
+study's own runs, into cost_model.json beside this module).  h is the height of the heavy
+fluid above its level at rest (the level that holds its area at the bottom of the tank):
+2 sqrt(g h) is the front speed of a dam break of that height.  A sloshing or still tank has h of a few millimetres and steps at dt_max.  A flow
 released from rest reaches that speed only gradually: u(t) <= ACCEL g t, with ACCEL = 2 set
 from the study's dam-break runs (their step counts: 897 and 1445 at a/20 and a/40 to T = 3,
 forecast 982 and 1658 with ACCEL = 2, 856 and 1102 with ACCEL = 1).
@@ -69,10 +69,15 @@ def rest_level(poly, l0, n_heavy, bottom):
     return float(np.sort(inside[:, 1])[n_heavy - 1] + l0 / 2)
 
 
+def _gravity(scene):
+    """|g|, m/s^2."""
+    return math.sqrt(sum(v * v for v in scene.physics.gravity))
+
+
 def speed_scale(scene, heavy_y, wall_poly):
     """U (m/s): max of the dam-break speed 2 sqrt(g h) of the heavy fluid's height above its
     rest level, and the wall speed of the prescribed motion."""
-    g = float(np.linalg.norm(scene.physics.gravity))
+    g = _gravity(scene)
     u = 0.0
     if g > 0 and len(heavy_y):
         lvl = rest_level(wall_poly, scene.l0, len(heavy_y), float(np.min(heavy_y)) - scene.l0 / 2)
@@ -96,7 +101,7 @@ def steps(scene, u):
     if tc.dt is not None:
         return math.ceil(tc.end / tc.dt - 1e-9), float(tc.dt)
     dt_max = tc.dt_max or default_dt_max(scene)
-    g = math.sqrt(sum(v * v for v in scene.physics.gravity))
+    g = _gravity(scene)
     t, n, dt_min = 0.0, 0, dt_max
     while t < tc.end * (1 - 1e-12):
         ut = min(u, ACCEL * g * t) if g > 0 else u
@@ -115,6 +120,20 @@ def forecast(model, n, n_steps, end, ranks=(1, 2), radius=RADIUS_REF):
         per_step = step_wall(model, n, p, radius)
         out[p] = (per_step * n_steps / end, model.get("s0", 0.0) + per_step * n_steps)
     return out
+
+
+def scene_forecast(scene, arrays, model, ranks):
+    """What `cpmpar check` reports of a scene's cost, from its generated particles ``arrays``
+    (cpmpar.geometry.generate): dict of the speed scale U, the step count and the smallest
+    step, and the forecast on each of ``ranks`` (None without a model)."""
+    from .particles import FLUID
+    heavy = int(np.argmax([ph.density for ph in scene.phases]))
+    hy = arrays["xt"][(arrays["kind"] == FLUID) & (arrays["phase"] == heavy), 1]
+    u = speed_scale(scene, hy, scene.walls[0].polygon)
+    n_steps, dt = steps(scene, u)
+    fc = (forecast(model, len(arrays["gid"]), n_steps, scene.time.end, ranks, scene.numerics.radius)
+          if model else None)
+    return {"speed_scale": u, "steps": n_steps, "dt": dt, "forecast": fc}
 
 
 def error_band(model, scene):

@@ -24,6 +24,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from validation.cases.connected import RING_DP, _ring_fit, connected_reference
+from validation.cases.dambreak import A_DB
+from validation.cases.piston import _piston_measure, tube_overrides
+from validation.cases.sloshing import T1_SLOSH
 from validation.common import G, RHO_W, ROOT, Ctx, fmt, machine, md_table, plt, source_state
 
 OUT = os.path.join(ROOT, "validate_out", "accuracy_cost")      # the runs' folders
@@ -32,10 +36,7 @@ FIG = os.path.join(ROOT, "docs", "figures", "accuracy_cost.png")
 CSV = os.path.join(ROOT, "validation", "accuracy_cost_{mode}.csv")
 MODEL = os.path.join(ROOT, "cpmpar", "cost_model.json")
 
-A_DB = 0.1                     # dam-break column width, m (scenes/dambreak.toml)
 T_SHIFT = 0.175                # Martin & Moyce gate-time correction in T = t sqrt(2 g / a)
-T1_SLOSH = 2 * math.pi / math.sqrt(G * math.pi * math.tanh(math.pi * 0.5))   # 1.1818 s
-RING_DP = 500.0                # Pa, the connected tank's pocket overpressure at rest
 DT_MAX_PER_CFL = 2.5e-3        # s: the dam break's dt_max over its cfl (2.5e-4 s at cfl 0.1)
 
 
@@ -55,13 +56,6 @@ class Case:
     reference: str
     target: float         # the accuracy a recommendation is given for (relative)
     end: dict = field(default_factory=dict)    # mode -> end time, s
-
-
-def _piston_geometry(l0):
-    """Overrides of the piston tube two particles wide at spacing l0 (scenes/piston.toml)."""
-    w = 2 * l0
-    return [f"wall.0.polygon=[[0,0],[{w:g},0],[{w:g},2.5],[0,2.5]]", f"fluid.0.box=[[0,0],[{w:g},1.0]]",
-            f"fluid.1.box=[[0,1.0],[{w:g},2.0]]"]
 
 
 CASES = [
@@ -131,7 +125,7 @@ def knob_overrides(case, knobs):
         elif k == "linearisation":
             ov.append(f"seed.linearisation={'true' if v == 'initial' else 'false'}")
     if case.name == "piston":
-        ov += _piston_geometry(knobs["l0"])
+        ov += tube_overrides(knobs["l0"])
     return ov
 
 
@@ -162,7 +156,7 @@ def _probe(r, name):
 def measure(case, r):
     """(quantity, relative error against the case's reference, extra numbers) of one run;
     the dam break's error against the finest run is filled in later (:func:`_dambreak_errors`)."""
-    from cpmpar.post.spectrum import period_from_crossings, zero_crossings
+    from cpmpar.post.spectrum import period_from_crossings
     nan = math.nan
     if r["status"] != "completed":
         return nan, nan, {}
@@ -177,13 +171,10 @@ def measure(case, r):
         per, _ = period_from_crossings(t, cols["eta_left"] - cols["eta_right"])
         return per, abs(per / T1_SLOSH - 1), {}
     if case.name == "piston":
-        t, p = _probe(r, "P_air")
-        if len(t) < 10:
+        f, pm, _, _ = _piston_measure(*_probe(r, "P_air"))
+        if not np.isfinite(pm):
             return nan, nan, {}
-        tc = zero_crossings(t, p - p.mean(), direction=+1)
-        f = 1.0 / np.diff(tc).mean() if len(tc) >= 3 else nan
-        p0 = 101325.0 + p.mean()
-        f_th = math.sqrt(1.4 * p0 / (RHO_W * 1.0 * 1.0)) / (2 * math.pi)
+        f_th = math.sqrt(1.4 * (101325.0 + pm) / (RHO_W * 1.0 * 1.0)) / (2 * math.pi)
         return f, abs(f / f_th - 1), {"f_th": f_th}
     if case.name == "dambreak":
         from cpmpar.post.dambreak import MM_T, MM_Z, dimensionless_time
@@ -195,17 +186,14 @@ def measure(case, r):
         mm = float(np.abs(np.interp(MM_T[sel] - T_SHIFT, T, Z) / MM_Z[sel] - 1).max()) if np.any(sel) else nan
         return float(Z[-1]), nan, {"T": T, "Z": Z, "mm_err": mm}
     if case.name == "connected":
-        from cpmpar.post.spectrum import ringing_fit
-        from validation.cases.connected import connected_reference
         t, p = _probe(r, "P_A1")
         if len(t) < 20:
             return nan, nan, {}
-        f = ringing_fit(t, p, 6.3, RING_DP)["f_hz"]
+        f = _ring_fit(t, p)[0]
         f_pf = connected_reference()["potential_flow_gravity_hz"]
         return f, abs(f / f_pf - 1), {"f_pf": f_pf}
     if case.name == "connected_roll":
         from cpmpar.post.spectrum import spectrum
-        from validation.cases.connected import connected_reference
         if r["t_reached"] < 3.5:
             return nan, nan, {}
         f = spectrum(r["out"], "P_A1", after=3.1, write=False)["dominant_hz"]
@@ -330,18 +318,13 @@ def forecast_errors(model, rows):
     steps from the scene alone by :func:`cpmpar.cost.steps`, as in `cpmpar check`) on each
     completed run."""
     from cpmpar import cost, geometry, scene as scene_mod
-    from cpmpar.particles import FLUID
     out = []
     for q in rows:
         if q["status"] != "completed" or q["steps"] <= 0:
             continue
         sc = scene_mod.load(os.path.join(ROOT, "scenes", q["scene"]), overrides=q["overrides"])
-        arr = geometry.generate(sc)
-        heavy = int(np.argmax([ph.density for ph in sc.phases]))
-        hy = arr["xt"][(arr["kind"] == FLUID) & (arr["phase"] == heavy), 1]
-        n_steps, _ = cost.steps(sc, cost.speed_scale(sc, hy, sc.walls[0].polygon))
-        pred = cost.forecast(model, len(arr["gid"]), n_steps, sc.time.end, (q["ranks"],),
-                             sc.numerics.radius)[q["ranks"]][1]
+        fc = cost.scene_forecast(sc, geometry.generate(sc), model, (q["ranks"],))
+        n_steps, pred = fc["steps"], fc["forecast"][q["ranks"]][1]
         out.append(dict(label=q["label"], case=q["case"], ranks=q["ranks"], steps=q["steps"], steps_pred=n_steps,
                         wall_s=q["wall_s"], wall_pred=pred, err=pred / q["wall_s"] - 1))
     return out

@@ -10,18 +10,24 @@ from validation.common import RHO_W, cost, fmt, fmt_pct, md_table, plt, run_info
 
 NAME = "piston"
 TITLE = "6. Compressible piston"
-PISTON_RES = {80: [], 40: [0.025, 0.05], 20: [0.05, 0.1]}   # n: [spacing, tube width]
+PISTON_RES = {40: 0.025, 20: 0.05}   # n: spacing of L/n (L/80 is the scene's own)
 # linearisation of the compressible PPE: the scene override, and the label in the document
 LINEARISATION = {"current": ("seed.linearisation=false", "current"),
                  "initial": ("seed.linearisation=true", "initial (seed)")}
 
 
+def tube_overrides(l0):
+    """The walls and fluid boxes of scenes/piston.toml's tube, two particles (2 l0) wide."""
+    w = f"{2 * l0:g}"
+    return [f"wall.0.polygon=[[0,0],[{w},0],[{w},2.5],[0,2.5]]", f"fluid.0.box=[[0,0],[{w},1.0]]",
+            f"fluid.1.box=[[0,1.0],[{w},2.0]]"]
+
+
 def _piston_overrides(n):
     if n == 80:
         return []
-    sp, w = PISTON_RES[n]
-    return [f"scene.spacing={sp}", f"wall.0.polygon=[[0,0],[{w},0],[{w},2.5],[0,2.5]]",
-            f"fluid.0.box=[[0,0],[{w},1.0]]", f"fluid.1.box=[[0,1.0],[{w},2.0]]"]
+    sp = PISTON_RES[n]
+    return [f"scene.spacing={sp}"] + tube_overrides(sp)
 
 
 def _piston_measure(t, p):
