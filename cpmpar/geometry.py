@@ -67,24 +67,48 @@ def _stretch_columns(pts, fr):
     return out
 
 
+def is_gas_region(scene, fr):
+    """True for a [[fluid]] region of air: its phase is named "air", or it is compressible
+    (by its own behaviour or its phase's)."""
+    ph = scene.phases[scene.phase_index(fr.phase)]
+    return fr.phase == "air" or (fr.behaviour or ph.behaviour) == "compressible"
+
+
+def gas_regions(scene):
+    """Indices of the [[fluid]] regions of air (:func:`is_gas_region`)."""
+    return [k for k, fr in enumerate(scene.fluids) if is_gas_region(scene, fr)]
+
+
+def air_particles(scene):
+    """True when the air regions are generated as particles: ``physics.air`` is "particles",
+    or "auto" (which means particles whenever the scene gives an air region).  With "pockets"
+    or "none" an air region is left empty (it becomes a pocket, or atmosphere)."""
+    return scene.physics.air in ("auto", "particles")
+
+
 def _paint(scene, pts, inside):
     """The fluid regions painted in order onto the lattice points inside the tank (a later
     region wins): phase id (-1: no fluid), compressible flag, velocity, jitter and region
-    index (-1: none) of each point."""
+    index (-1: none) of each point.  Without air particles (:func:`air_particles`) an air
+    region paints no fluid (phase -1) but still records its region index."""
     phase = np.full(len(pts), -1, np.int16)
     comp = np.zeros(len(pts), np.int8)
     vel = np.zeros((len(pts), scene.dim))
     jit = np.zeros(len(pts))
     region = np.full(len(pts), -1, np.int32)
+    empty_gas = not air_particles(scene)
     for k, fr in enumerate(scene.fluids):
         m = _region_mask(pts, fr) & inside
         pid = scene.phase_index(fr.phase)
         ph = scene.phases[pid]
         beh = fr.behaviour or ph.behaviour
+        if empty_gas and is_gas_region(scene, fr):
+            pid = -1
+            beh = "incompressible"
         phase[m] = pid
         comp[m] = 1 if beh == "compressible" else 0
-        vel[m] = fr.velocity
-        jit[m] = fr.jitter
+        vel[m] = fr.velocity if pid >= 0 else 0.0
+        jit[m] = fr.jitter if pid >= 0 else 0.0
         region[m] = k
     return phase, comp, vel, jit, region
 
@@ -135,8 +159,9 @@ def survey(scene):
     """What the scene's particles will hold, without generating them: a dict with
     ``regions`` (per [[fluid]] region: phase, behaviour, fluid particles), ``phases``
     (phase id -> fluid particles), ``compressible`` (compressible fluid particles),
-    ``compressible_phases`` (their phase ids) and
-    ``empty`` (lattice cells inside the tank that no region fills: 0 for a full tank)."""
+    ``compressible_phases`` (their phase ids),
+    ``empty`` (lattice cells inside the tank that no region fills: 0 for a full tank) and
+    ``voids`` (:func:`voids`)."""
     pts = lattice(scene, 0)
     inside = points_in_polygon(pts, scene.walls[0].polygon)
     phase, comp, _, _, region = _paint(scene, pts, inside)
@@ -150,7 +175,108 @@ def survey(scene):
     return {"regions": regions, "phases": phases,
             "compressible": int(np.count_nonzero(fluid & (comp == 1))),
             "compressible_phases": sorted(int(p) for p in np.unique(phase[fluid & (comp == 1)])),
-            "empty": int(np.count_nonzero(inside & (phase < 0)))}
+            "empty": int(np.count_nonzero(inside & (phase < 0))),
+            "voids": _voids(scene, pts, inside, phase, region)[0]}
+
+
+def voids(scene):
+    """The voids of the lattice at set-up: the 4-connected groups of lattice points inside
+    the tank that hold no fluid particle (air regions count as voids unless they are
+    particles).  A list, largest first, of dicts: ``cells`` (lattice points), ``area``
+    (cells l0^2, m^2), ``regions`` (indices of the air regions that lie in it), ``empty``
+    (points of it outside every air region), ``at`` (one of its points, m), ``border`` (a
+    point of it next to a compressible air particle, or None), ``vented`` (it holds a point
+    of ``physics.vents``) and ``open`` (it is the atmosphere: the vented voids, or without
+    vents the largest void that holds no air region)."""
+    pts = lattice(scene, 0)
+    inside = points_in_polygon(pts, scene.walls[0].polygon)
+    phase, _, _, _, region = _paint(scene, pts, inside)
+    return _voids(scene, pts, inside, phase, region)[0]
+
+
+def void_of(scene, points):
+    """For each point (m), the index in :func:`voids` of the void that holds the lattice
+    point nearest to it, or -1 (fluid, or outside the tank)."""
+    pts = lattice(scene, 0)
+    inside = points_in_polygon(pts, scene.walls[0].polygon)
+    phase, _, _, _, region = _paint(scene, pts, inside)
+    vs, lab, ij = _voids(scene, pts, inside, phase, region)
+    index = {v["_label"]: i for i, v in enumerate(vs)}
+    out = []
+    for p in points:
+        k = int(np.argmin(np.abs(pts - np.asarray(p, float)).max(axis=1)))
+        c = int(lab[ij[k, 1], ij[k, 0]]) if inside[k] else 0
+        out.append(index.get(c, -1))
+    return out
+
+
+def _grid_of(scene, pts):
+    l0 = scene.l0
+    lo = np.asarray(scene.walls[0].polygon).min(axis=0)
+    ij = np.rint((pts - lo) / l0 - 0.5).astype(int)
+    ij -= ij.min(axis=0)
+    return ij, (ij[:, 1].max() + 1, ij[:, 0].max() + 1)
+
+
+def _voids(scene, pts, inside, phase, region):
+    from scipy import ndimage
+    ij, shape = _grid_of(scene, pts)
+    void = np.zeros(shape, bool)
+    sel = inside & (phase < 0)
+    void[ij[sel, 1], ij[sel, 0]] = True
+    lab, n = ndimage.label(void)
+    if n == 0:
+        return [], lab, ij
+    reg = np.full(shape, -1, np.int32)
+    reg[ij[:, 1], ij[:, 0]] = region
+    # a compressible fluid point next to a void point (4-neighbours)
+    comp_air = np.zeros(shape, bool)
+    cp = inside & (phase >= 0)
+    if air_particles(scene):
+        for k in gas_regions(scene):
+            fr = scene.fluids[k]
+            ph = scene.phases[scene.phase_index(fr.phase)]
+            if (fr.behaviour or ph.behaviour) == "compressible":
+                m = cp & (region == k)
+                comp_air[ij[m, 1], ij[m, 0]] = True
+    nb = np.zeros(shape, bool)
+    nb[1:, :] |= comp_air[:-1, :]
+    nb[:-1, :] |= comp_air[1:, :]
+    nb[:, 1:] |= comp_air[:, :-1]
+    nb[:, :-1] |= comp_air[:, 1:]
+    lo = np.asarray(scene.walls[0].polygon).min(axis=0)
+    vent_cells = []
+    for p in (scene.physics.vents or ()):
+        k = int(np.argmin(np.abs(pts - np.asarray(p, float)).max(axis=1)))
+        vent_cells.append((ij[k, 1], ij[k, 0]))
+    out = []
+    gas = set(gas_regions(scene))
+    for c in range(1, n + 1):
+        m = lab == c
+        js, is_ = np.nonzero(m)
+        regs = sorted(int(r) for r in np.unique(reg[m]) if r >= 0 and int(r) in gas)
+        empty = int(np.count_nonzero(m & ~np.isin(reg, list(gas)))) if gas else int(m.sum())
+        b = np.flatnonzero((m & nb).ravel())
+        border = None
+        if len(b):
+            bj, bi = np.unravel_index(b[0], shape)
+            border = tuple(float(v) for v in lo + (np.array([bi, bj]) + 0.5) * scene.l0)
+        at = tuple(float(v) for v in lo + (np.array([is_[0], js[0]]) + 0.5) * scene.l0)
+        vented = bool(vent_cells) and any(m[j, i] for j, i in vent_cells)
+        out.append({"cells": int(m.sum()), "area": float(m.sum() * scene.l0 ** 2),
+                    "regions": regs, "empty": empty, "at": at, "border": border,
+                    "vented": vented, "_label": c})
+    out.sort(key=lambda v: (-v["cells"], v["at"][1], v["at"][0]))
+    # the atmosphere: the vented voids, or else the largest void without an air region
+    if scene.physics.vents:
+        for v in out:
+            v["open"] = v["vented"]
+    else:
+        first = True
+        for v in out:
+            v["open"] = first and not v["regions"]
+            first = first and bool(v["regions"])
+    return out, lab, ij
 
 
 def generate(scene):

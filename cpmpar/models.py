@@ -14,6 +14,7 @@ wall ghosts         two phases present and numerics.wall_ghosts = "per_phase"
 free surface        the fluid does not fill the tank (some lattice cell inside it is empty)
 PPE source          incompressible fluid present (numerics.source, seed.source)
 gas law             compressible fluid present (phase or region behaviour = "compressible")
+air pockets         physics.air = "pockets" (or "auto" with no air region) and a free surface
 pressure gradient   always (numerics.interface_gradient)
 stabilisation       numerics.stabilisation = true
 shifting            numerics.shifting = true
@@ -35,6 +36,7 @@ from .physics.free_surface import FreeSurface
 from .physics.gas import GasLaw
 from .physics.motion import TankMotion
 from .physics.phases import FluidPhases
+from .physics.pockets import AirPockets
 from .physics.ppe_source import IncompressibleSource
 from .physics.pressure_gradient import PressureGradient
 from .physics.shifting import Shifting
@@ -47,12 +49,13 @@ from .physics.walls import WallClearance
 class Models:
     """The models of one scene.  Attributes are the model objects, or None when off:
     ``phases``, ``motion`` (always present), ``viscosity``, ``wall_ghosts``,
-    ``free_surface``, ``source``, ``gas``, ``gradient`` (always present), ``stabilisation``,
-    ``shifting``,
-    ``collision``, ``clearance``; ``reasons`` maps each report name to its reason."""
+    ``free_surface``, ``source``, ``gas``, ``pockets``, ``gradient`` (always present),
+    ``stabilisation``, ``shifting``, ``collision``, ``clearance``; ``reasons`` maps each
+    report name to its reason; ``air`` is the air model in force ("none", "pockets" or
+    "particles")."""
 
     ORDER = ("phases", "tank motion", "viscosity", "wall ghosts", "free surface", "PPE source",
-             "gas law", "pressure gradient", "stabilisation", "shifting", "collision",
+             "gas law", "air pockets", "pressure gradient", "stabilisation", "shifting", "collision",
              "wall clearance")
 
     def __init__(self):
@@ -126,6 +129,29 @@ def choose(scene, survey=None):
     else:
         m._set("free surface", "free_surface", None, "off", "the fluid fills the tank")
 
+    # the air model: physics.air, with "auto" decided from the air regions and the survey
+    gas_k = geometry.gas_regions(sc)
+    air = sc.physics.air
+    if air == "auto":
+        if gas_k:
+            m.air, air_why = "particles", f"physics.air = \"auto\": the scene gives air regions (fluid[{', '.join(map(str, gas_k))}])"
+        elif survey["empty"] > 0:
+            m.air, air_why = "pockets", "physics.air = \"auto\": a free surface and no air region"
+        else:
+            m.air, air_why = "none", "physics.air = \"auto\": the fluid fills the tank"
+    else:
+        m.air, air_why = air, f"physics.air = {air!r}"
+    pockets_on = m.air == "pockets" and survey["empty"] > 0
+    # air pockets at set-up: the voids that hold an air region, and the closed voids besides
+    # the atmosphere (the largest other one) that are large enough
+    setup_pockets = 0
+    if pockets_on:
+        from .physics.pockets import FORM_AREA
+        vs = survey["voids"]
+        setup_pockets = (sum(1 for v in vs if v["regions"])
+                         + sum(1 for v in vs if not v["regions"] and not v["open"]
+                               and v["area"] >= FORM_AREA * l0 * l0 * (1 - 1e-9)))
+
     incompressible = sum(survey["phases"].values()) > phases.compressible
     if incompressible:
         form = "seed" if seed.source else num.source
@@ -151,6 +177,19 @@ def choose(scene, survey=None):
         m._set("gas law", "gas", gas, gas.describe(), "compressible fluid regions")
     else:
         m._set("gas law", "gas", None, "off", "no compressible fluid")
+
+    why = air_why
+    if pockets_on:
+        pk = AirPockets(sc, survey["voids"])
+        m._set("air pockets", "pockets", pk, pk.describe(), why)
+    else:
+        if m.air == "pockets":
+            why += ": the fluid fills the tank, no void to detect"
+        elif m.air == "none" and gas_k:
+            why += f": air regions fluid[{', '.join(map(str, gas_k))}] left empty, at p_atm"
+        elif m.air == "particles":
+            why += "" if gas_k else ": no air region"
+        m._set("air pockets", "pockets", None, "off", why)
 
     grad = PressureGradient(phases, num.interface_gradient == "same_phase", r_e, r_max, num.weight,
                             ghosts=m.wall_ghosts)

@@ -83,6 +83,17 @@ SCHEMA = {
         "gravity": F(VEC, [0.0, -9.81], doc="gravitational acceleration, m/s^2"),
         "viscosity": F(BOOL, True, doc="include the viscous term"),
         "p_atm": F(NUM, 101325.0, _pos, doc="atmospheric (gauge zero) pressure, Pa absolute"),
+        "air": F(STR, "auto", _choice("auto", "none", "pockets", "particles"),
+                 doc="the air model: particles (the [[fluid]] regions of air are two-phase CPM "
+                     "particles), pockets (no air particles: every void closed by water and walls "
+                     "is a pocket whose pressure follows p = p0 (V0/V)^gamma from its measured "
+                     "volume, the air regions are the pockets at set-up; docs/two_phase.md), or none "
+                     "(every free surface at p_atm, air regions left empty); auto: particles when a "
+                     "[[fluid]] region holds air (phase air or compressible), else pockets when the "
+                     "fluid leaves part of the tank empty, else none"),
+        "vents": F(POINTS, None, doc="with the pocket air model, points (tank frame, m) of the vented "
+                                     "air: every void that holds one is atmosphere (p_atm); not given: "
+                                     "the largest void at set-up that holds no air region is"),
     },
     "phase": {  # per [phase.<name>] table
         "density": F(NUM, REQUIRED, _pos, doc="reference density, kg/m^3"),
@@ -189,6 +200,10 @@ SCHEMA = {
         "checkpoint_wall": F(NUM, 0.0, _nonneg, doc="checkpoint interval in wall time, s (0: off)"),
         "progress_every": F(NUM, 5.0, _nonneg, doc="progress line interval, wall s"),
         "spectrum_after": F(NUM, 0.0, _nonneg, doc="summary.json records each pressure probe's dominant frequency over t >= this, s"),
+        "pocket_slots": F(INT, 2, lambda v: None if 0 <= v <= 50 else "must be in [0, 50]",
+                          doc="with the pocket air model, the probe files get the volume (m^2) and "
+                              "gauge pressure (Pa) of this many pockets as columns pocket<k>_V and "
+                              "pocket<k>_p, k = 1..slots (both 0 while a slot is free; 0 slots: no columns)"),
     },
     "wall": {  # [[wall]] array
         "polygon": F(POINTS, REQUIRED, doc="inner boundary of the tank, closed polygon, m"),
@@ -636,6 +651,7 @@ def _build(raw, text, path):
                walls=tuple(walls), fluids=tuple(fluids), probes=tuple(probes), text=text,
                path=os.path.abspath(path) if path and not path.startswith("<") else "")
     _check_layout(sc)
+    _check_air(sc)
     return sc
 
 
@@ -663,6 +679,103 @@ def _check_layout(sc):
                              f"{MIN_CHANNEL:g} l0 = {MIN_CHANNEL * sc.l0:.3g} m",
                              "a no-slip channel needs at least 3 particles across: widen it, "
                              "refine scene.spacing, or make the wall free-slip")
+
+
+def _check_air(sc):
+    """Contradictions of the air model (physics.air) with the air regions, on the lattice:
+    compressible air particles next to the open, unsimulated air (the gas law in a region
+    open to the atmosphere); with pockets, an air region that water and walls do not close,
+    that is incompressible, or that is smaller than a pocket can be; pocket probe columns
+    that clash with a probe's name."""
+    from . import geometry
+    from .physics.pockets import FORM_AREA
+    air = sc.physics.air
+    gas = geometry.gas_regions(sc)
+    if not gas and air != "pockets":
+        if sc.physics.vents and air == "auto":
+            _check_vents(sc, geometry.voids(sc))
+        _check_pocket_names(sc)
+        return
+
+    def where(k):
+        fr = sc.fluids[k]
+        return f"fluid[{k}].{'box' if fr.box is not None else 'polygon'}", [list(p) for p in (fr.box or fr.polygon)]
+
+    vs = geometry.voids(sc)
+    if geometry.air_particles(sc):
+        for v in vs:
+            if v["border"] is not None:
+                # the compressible region whose particles touch this void
+                x, y = v["border"]
+                ks = [k for k in gas if _behaviour(sc, sc.fluids[k]) == "compressible"]
+                key, val = where(ks[0]) if len(ks) == 1 else ("physics.air", air)
+                raise SceneError(key, val,
+                                 f"compressible air particles border the open, unsimulated air at "
+                                 f"({x:.4g}, {y:.4g}) m: the gas law needs air closed by water and walls",
+                                 "extend the air region to the walls and the water, make it "
+                                 "incompressible, or set physics.air = \"pockets\"")
+        _check_pocket_names(sc)
+        return
+    if sc.physics.vents and air != "particles":
+        _check_vents(sc, vs)
+    if air == "pockets":
+        for k in gas:
+            if _behaviour(sc, sc.fluids[k]) != "compressible":
+                key, val = where(k)
+                raise SceneError(key, val,
+                                 f"physics.air = \"pockets\" makes this air region a pocket, which "
+                                 f"follows the gas law, but phase {sc.fluids[k].phase!r} is incompressible here",
+                                 f"set behaviour = \"compressible\" (in the region or [phase.{sc.fluids[k].phase}]), "
+                                 f"or physics.air = \"particles\"")
+        for v in vs:
+            if v["regions"] and v["empty"] > 0:
+                key, val = where(v["regions"][0])
+                raise SceneError(key, val,
+                                 f"physics.air = \"pockets\": this air region is not closed by water "
+                                 f"and walls (its void reaches {v['empty']} empty lattice points, e.g. the open air)",
+                                 "extend it to the walls and the water, or set physics.air = \"particles\"")
+            if v["regions"] and v["area"] < FORM_AREA * sc.l0 ** 2 * (1 - 1e-9):
+                key, val = where(v["regions"][0])
+                raise SceneError(key, val,
+                                 f"physics.air = \"pockets\": this air region holds {v['cells']} lattice "
+                                 f"points, less than the smallest pocket ({FORM_AREA:g} l0^2)",
+                                 "make it larger or the spacing finer, or set physics.air = \"particles\"")
+    _check_pocket_names(sc)
+
+
+def _check_vents(sc, vs):
+    """Each vent point lies in the tank, in a void at set-up, and not in an air region."""
+    from . import geometry
+    tank = sc.walls[0].polygon
+    where = geometry.void_of(sc, sc.physics.vents)
+    for i, p in enumerate(sc.physics.vents):
+        key = f"physics.vents[{i}]"
+        if not point_in_polygon(p, tank):
+            raise SceneError(key, list(p), "outside the tank (wall[0].polygon)",
+                             "place each vent in the tank's vented air space")
+        if where[i] < 0:
+            raise SceneError(key, list(p), "lies in the fluid at set-up, not in a void",
+                             "place each vent in the tank's vented air space")
+        v = vs[where[i]]
+        if v["regions"]:
+            raise SceneError(key, list(p), f"lies in the air region fluid[{v['regions'][0]}], "
+                             "which is a pocket", "place the vent in the open air, or drop the air region")
+
+
+def _behaviour(sc, fr):
+    return fr.behaviour or sc.phases[sc.phase_index(fr.phase)].behaviour
+
+
+def _check_pocket_names(sc):
+    """The pocket probe columns must not clash with a probe's name."""
+    if sc.physics.air == "particles" or sc.physics.air == "none":
+        return
+    names = {f"pocket{k}_{q}" for k in range(1, sc.output.pocket_slots + 1) for q in ("V", "p")}
+    for i, pr in enumerate(sc.probes):
+        if pr.name in names:
+            raise SceneError(f"probe[{i}].name", pr.name, "is the name of a pocket probe column "
+                             f"(output.pocket_slots = {sc.output.pocket_slots})",
+                             "choose another name, or fewer pocket slots")
 
 
 def _missing(section):

@@ -35,7 +35,7 @@ import numpy as np
 
 from . import __version__
 from . import signals
-from .errors import CpmparError, InstabilityError, StepError
+from .errors import CheckpointError, CpmparError, InstabilityError, StepError
 from .io.checkpoint import read_checkpoint, scene_hash as _text_hash, write_checkpoint
 from .io.fields import FieldWriter
 from .io.logs import setup_logging
@@ -134,7 +134,16 @@ class Simulation:
             self.wall_before = float(meta.get("wall_s") or 0.0)
             self.io_s = float(meta.get("io_s") or 0.0)
         self.step0 = self.step_no
-        self.stepper = Stepper(scene, comm, arrays=arrays, t0=self.t, decomposition_state=dstate)
+        pstate = None
+        if meta is not None:
+            pstate = meta.get("pockets")
+            slots = meta.get("pocket_slots")
+            if pstate is not None and slots is not None and int(slots) != scene.output.pocket_slots:
+                raise CheckpointError(f"checkpoint {restart}: written with output.pocket_slots = {slots}, "
+                                      f"this run has {scene.output.pocket_slots}; the probe files' "
+                                      f"pocket columns must stay the same across a restart")
+        self.stepper = Stepper(scene, comm, arrays=arrays, t0=self.t, decomposition_state=dstate,
+                               pockets_state=pstate)
         if meta is not None:
             for k, v in meta.get("stats", {}).items():
                 self.stepper.stats[k] = v
@@ -144,11 +153,11 @@ class Simulation:
         rt = self.t if restart else None
         self.fields = FieldWriter(comm, self.out, scene.text, scene.dim, restart_time=rt,
                                   phase_names=phase_names)
-        self.probe_names = [p.name for p in scene.probes]
+        self.probe_names = self.stepper.probe_names()
         self.probes = None
         if self.probe_names:
-            units = {p.name: ("Pa" if p.kind == "pressure" else "m") for p in scene.probes}
-            self.probes = ProbeWriter(comm, self.out, self.probe_names, restart_time=rt, units=units)
+            self.probes = ProbeWriter(comm, self.out, self.probe_names, restart_time=rt,
+                                      units=self.stepper.probe_units())
         self.counts = self.stepper.counts()
         self.energy0 = (meta or {}).get("energy_initial") or self.stepper.energy()[0]
         if meta is not None:
@@ -163,6 +172,8 @@ class Simulation:
                       + (f", restarted from {restart} at t = {self.t:g} s, step {self.step_no}"
                          if restart else ""))
         self.log.info("physics:\n" + "\n".join(self.stepper.models.lines()))
+        self.pocket_counts = dict(meta.get("pocket_events", {})) if meta is not None else {}
+        self._log_pockets()
         total = sum(self.counts.values())
         if comm.size > 1 and total < MIN_PARTICLES_PER_RANK * comm.size:
             self.log.warning(f"{comm.size} ranks for {total} particles: fewer than "
@@ -170,6 +181,15 @@ class Simulation:
                              f"step (docs/performance.md); fewer ranks would be faster")
 
     # ------------------------------------------------------------------------------------
+    def _log_pockets(self):
+        """Log the pocket model's events since the last call (one line each) and count them."""
+        for e in self.stepper.pop_pocket_events():
+            self.pocket_counts[e["event"]] = self.pocket_counts.get(e["event"], 0) + 1
+            slot = f", slot {e['slot']}" if e.get("slot") else ""
+            self.log.info(f"pocket {e['pocket']} {e['event']} at t = {e['t']:.6g} s: "
+                          f"V = {e['volume_m2']:.5g} m^2, p = {e['p_gauge_pa']:.5g} Pa gauge"
+                          f"{slot} ({e['detail']})")
+
     def _stop_requested(self):
         """Collective: True when any rank has recorded SIGTERM/SIGUSR1 (handled runs only)."""
         mine = (signals.pending() if self.handle_signals else None) or 0
@@ -257,6 +277,10 @@ class Simulation:
             "energy_initial": self.energy0, "energy_ledger": st.energy()[1],
             "wall_s": self.wall_s(), "io_s": self.io_s + (time.perf_counter() - t0),
         }
+        if st.models.pockets is not None:
+            meta["pockets"] = st.models.pockets.state()
+            meta["pocket_slots"] = self.scene.output.pocket_slots
+            meta["pocket_events"] = dict(self.pocket_counts)
         write_checkpoint(self.comm, os.path.join(self.out, CHECKPOINT), st.ps.owned(), meta)
         self.io_s += time.perf_counter() - t0
         self.last_checkpoint_wall = time.perf_counter()
@@ -293,6 +317,7 @@ class Simulation:
                 want_probes = self.probes is not None and (
                     oc.probes_every == 0 or self.t + self.dt >= self.sched["probes"] - 1e-12)
                 info = self._step(want_probes)
+                self._log_pockets()
                 self.t += self.dt
                 self.step_no += 1
                 steps_here += 1
@@ -397,6 +422,15 @@ class Simulation:
             self.log.warning(f"dominant probe frequencies not computed: {type(exc).__name__}: {exc}")
             return {}
 
+    def _pocket_summary(self):
+        """The pocket model's events (counts by kind) and the pockets at the end; None when
+        the model is off."""
+        pk = self.stepper.models.pockets
+        if pk is None:
+            return None
+        return {"events": dict(sorted(self.pocket_counts.items())), "live": pk.live(),
+                "slots": self.scene.output.pocket_slots}
+
     def summary(self):
         st = self.stepper
         steps = int(st.stats.get("steps", 0))
@@ -424,6 +458,7 @@ class Simulation:
             "restarted_from": self.restarted_from,
             "dominant_frequency_hz": self.probe_frequencies(),
             "energy": self.energy_summary(),
+            "pockets": self._pocket_summary(),
             "spectrum_after": self.scene.output.spectrum_after,
             "exit_code_meaning": EXIT_CODES,
         }

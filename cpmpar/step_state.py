@@ -44,6 +44,8 @@ class StepState:
     near_surface  rows with a Dirichlet row in their stencil (all False)
     backed        rows with an interior fluid row in their stencil (all False)
     p_surf        their gauge pressure, Pa (zeros)
+    surf_head     the signed half-spacing head rho (l0/2) (g - a).(-n) per row, Pa (p_surf
+                  is it clipped at 0; the pocket model uses it unclipped)
     divu          div u* per fluid row, 1/s (computed once when a source needs it)
     fl_b, fl_K    PPE right-hand side per unit density, 1/s^2, and compressible diagonal
     fl_bq         source of the position correction (None without it)
@@ -75,6 +77,7 @@ class StepState:
         self.fl_bq = None
         self.normal_out = np.zeros((n, d))
         self.p_surf = np.zeros(n)
+        self.surf_head = np.zeros(n)
         self.fl_b = np.zeros(n)
         self.fl_K = np.zeros(n)
 

@@ -36,7 +36,7 @@ from .models import choose
 from .neighbours import CellGrid
 from .operators import COND_TOL, Stencils
 from .pairdensity import pair_density
-from .parallel.comm import allmax, allmin, allreduce_array, allsum, any_true, exscan
+from .parallel.comm import allmax, allmin, allreduce_array, allsum, allsum_inplace, any_true, exscan
 from .parallel.decomposition import Decomposition
 from .parallel.exchange import Exchange
 from .particles import FLUID, WALL, ParticleSet
@@ -77,9 +77,12 @@ class Stepper:
     arrays : optional dict of persistent particle fields to start from (a restart); by
              default the scene's particles are generated.
     models : optional :class:`cpmpar.models.Models` (default: chosen from the scene)
+    pockets_state : optional state of the pocket model (:meth:`AirPockets.state`, a restart);
+             by default the pockets are found on the starting particles
     """
 
-    def __init__(self, scene, comm, arrays=None, t0=0.0, decomposition_state=None, models=None):
+    def __init__(self, scene, comm, arrays=None, t0=0.0, decomposition_state=None, models=None,
+                 pockets_state=None):
         self.scene = sc = scene
         self.comm = comm
         self.dim = sc.dim
@@ -109,6 +112,12 @@ class Stepper:
         self.ledger = EnergyLedger(self.g)
         # every rank makes the position solve's collective decision (a rank may own no fluid)
         self._position = self.models.source is not None and self.models.source.position
+        self.pocket_events = []      # pocket events not yet logged (set-up, then each step's)
+        if self.models.pockets is not None:
+            if pockets_state is not None:
+                self.models.pockets.set_state(pockets_state)
+            else:
+                self._pockets_start(t0, fresh=arrays is None)
 
     # ------------------------------------------------------------------------------------
     def _distribute(self, arrays, t0, decomposition_state):
@@ -149,6 +158,34 @@ class Stepper:
         if np.any(gid[1:] < gid[:-1]):
             self.ps.permute_owned(np.argsort(gid, kind="stable"))
 
+    def _pockets_grid(self, xt, timed=True):
+        """The water grid of the owned fluid at tank-frame positions ``xt``, summed over the
+        ranks (an exact integer sum: the same grid on every rank, on any rank count).  On more
+        than one rank the sum is timed apart, as ``pockets_sum``: it is the first collective
+        after the neighbour and free-surface phases, so it also waits for the slowest rank."""
+        grid = self.models.pockets.deposit(xt)
+        if self.comm.size > 1:
+            if timed:
+                self.timers.lap("pockets")
+            allsum_inplace(self.comm, grid)
+            if timed:
+                self.timers.lap("pockets_sum")
+        return grid
+
+    def _pockets_start(self, t0, fresh=True):
+        """The pockets of the starting particles (collective).  A fresh start's fluid still
+        holds its generated tank-frame positions in ``xt``."""
+        ps = self.ps
+        n = ps.n_own
+        fl = ps["kind"][:n] == FLUID
+        if fresh:
+            x = ps["xt"][:n][fl]
+        else:
+            x = ps["x"][:n][fl]
+            if self.motion.moving:
+                x = self.motion.frame(t0).to_tank(x)
+        self.pocket_events = list(self.models.pockets.start(self._pockets_grid(x, timed=False), t0))
+
     def counts(self):
         """Global particle counts per phase (fluid) and kind."""
         names = [p.name for p in self.scene.phases]
@@ -169,7 +206,8 @@ class Stepper:
         return {"arrays": {k: a[:n].copy() for k, a in self.ps.persistent().items()},
                 "decomp": {k: np.array(v, copy=True) for k, v in self.decomp.state().items()},
                 "stats": dict(self.stats), "a_max": self.a_max, "probe_values": self.probe_values,
-                "ledger": dict(self.ledger.sums)}
+                "ledger": dict(self.ledger.sums),
+                "pockets": (self.models.pockets.snapshot() if self.models.pockets is not None else None)}
 
     def restore(self, saved):
         """Go back to a state of :meth:`save` (collective: every rank restores together, and
@@ -182,6 +220,8 @@ class Stepper:
         self.probe_values = saved["probe_values"]
         self.ledger.sums.clear()
         self.ledger.sums.update(saved["ledger"])
+        if saved.get("pockets") is not None:
+            self.models.pockets.restore(saved["pockets"])
         self.solver.forget_preconditioner()
 
     def energy(self):
@@ -202,6 +242,13 @@ class Stepper:
         for _, ll in parts:
             for k, v in ll.items():
                 led[k] = led.get(k, 0.0) + v
+        if self.models.pockets is not None:
+            # the pockets' gas (no particle holds it): in "all" as stored gas energy
+            e = self.models.pockets.energy()
+            out["pockets"] = {"kinetic": 0.0, "potential": 0.0, "gas": e, "total": e}
+            if "all" in out:
+                out["all"]["gas"] += e
+                out["all"]["total"] += e
         return out, led
 
     def locate(self, values, idx=None):
@@ -260,7 +307,7 @@ class Stepper:
         self._solve(s)
         T.lap("halo")
         self._correct(s)
-        if want_probes and self.scene.probes:
+        if want_probes and self.probe_names():
             self.probe_values = self.sample_probes(s.tn1, s.grid, frame)
         T.lap("probes")
         return self._commit(s)
@@ -374,6 +421,12 @@ class Stepper:
         if m.free_surface is not None:
             m.free_surface.detect(s)
             T.lap("free_surface")
+        if m.pockets is not None:
+            # the predicted positions less the free fall dt^2 g of the prediction (the walls
+            # were offset by it too): a fluid at rest measures the volume it has
+            xt = s.to_tank(self.ps["x"][s.F] - s.dt * s.dt * self.g)
+            s.pocket_events = m.pockets.update(self._pockets_grid(xt), s.tn1)
+            T.lap("pockets")
         if any(mod is not None and mod.needs_divergence and np.any(sel)
                for mod, sel in ((m.source, ~s.comp_F), (m.gas, s.comp_F))):
             s.divu = s.st.divergence(self.ps["us"])
@@ -388,6 +441,9 @@ class Stepper:
         if m.free_surface is not None:
             m.free_surface.pressure(s, self.g)
             T.lap("free_surface")
+        if m.pockets is not None:
+            m.pockets.apply(s)
+            T.lap("pockets")
 
     def _assemble(self, s):
         """Pair densities (seed Eqs. 4-5) and the local CSR rows of the PPE (seed Eqs. 3,
@@ -555,6 +611,9 @@ class Stepper:
         self.a_max = allmax(comm, s.acc) + float(np.linalg.norm(self.g))
         self.last = {"its": info["its"], "reused_pc": info["reused"], "n_surface": nsurf,
                      "n_fallback": nfall, "margin": s.margin, "a_max": self.a_max}
+        if self.models.pockets is not None:
+            self.pocket_events += s.pocket_events
+            self.last["pockets"] = len(self.models.pockets.pockets)
         self.stats["steps"] += 1
         self.stats["its_sum"] += info["its"]
         self.stats["its_max"] = max(self.stats["its_max"], info["its"])
@@ -565,10 +624,31 @@ class Stepper:
         return self.last
 
     # ------------------------------------------------------------------------------------
+    def probe_names(self):
+        """The probe columns: the scene's probes, then the pocket slots' volume and pressure
+        (:meth:`cpmpar.physics.pockets.AirPockets.slot_names`) with the pocket model."""
+        names = [p.name for p in self.scene.probes]
+        if self.models.pockets is not None:
+            names += self.models.pockets.slot_names()
+        return names
+
+    def probe_units(self):
+        units = {p.name: ("Pa" if p.kind == "pressure" else "m") for p in self.scene.probes}
+        if self.models.pockets is not None:
+            units.update(self.models.pockets.slot_units())
+        return units
+
+    def pop_pocket_events(self):
+        """The pocket events since the last call (set-up, then each committed step)."""
+        ev, self.pocket_events = self.pocket_events, []
+        return ev
+
     def sample_probes(self, t, grid, frame=None):
-        """Probe values (list in scene order) on the current (halo-complete) configuration
-        (``frame``: the tank frame at t, None for a fixed tank).  Each probe is evaluated by
-        the rank owning its point and summed (collective)."""
+        """Probe values (list in :meth:`probe_names` order) on the current (halo-complete)
+        configuration (``frame``: the tank frame at t, None for a fixed tank).  Each probe is
+        evaluated by the rank owning its point and summed (collective).  With the pocket
+        model, a pressure probe with no fluid near it reads the pressure of the pocket it
+        lies in (0 in the atmosphere), and the pocket slots follow the scene's probes."""
         sc = self.scene
         ps = self.ps
         probes = sc.probes
@@ -578,13 +658,24 @@ class Stepper:
             pts_t = np.array([probes[i].at for i in pr_idx])
             pts = pts_t if frame is None else frame.to_inertial(pts_t)
             mine = self.decomp.owner(pts) == self.comm.rank
+            wet = np.zeros(len(pr_idx))
             if np.any(mine):
                 fluid = ps["kind"] == FLUID
                 carrier = ps["active"]
-                v, _ = sample_pressure(ps["x"], ps["p"], pts[mine], grid, fluid, carrier,
-                                       ps["phase"], self.r_e)
+                v, has = sample_pressure(ps["x"], ps["p"], pts[mine], grid, fluid, carrier,
+                                         ps["phase"], self.r_e)
                 vals[np.array(pr_idx)[mine]] = v
+                wet[mine] = has
         vals = self.comm.allreduce(vals)
+        pk = self.models.pockets
+        if pr_idx and pk is not None:
+            # dry pressure probes read the pocket they lie in (every rank has the grid)
+            wet = allreduce_array(self.comm, wet, "sum") if self.comm.size > 1 else wet
+            dry = wet == 0
+            if np.any(dry):
+                pv = pk.pressure_at(pts_t[dry])
+                idx = np.array(pr_idx)[dry]
+                vals[idx] = np.where(np.isfinite(pv), pv, vals[idx])
         el_idx = [i for i, p in enumerate(probes) if p.kind == "elevation"]
         if el_idx:
             n = ps.n_own
@@ -597,6 +688,8 @@ class Stepper:
             # ValueError with two or more gauges on more than one rank)
             e = allreduce_array(self.comm, np.asarray(e, float), "max")
             vals[np.array(el_idx)] = np.where(np.isfinite(e), e, 0.0)
+        if pk is not None:
+            vals = np.concatenate([vals, pk.slot_values()])
         return vals
 
     def destroy(self):

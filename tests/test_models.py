@@ -21,7 +21,7 @@ from cpmpar import geometry, scene
 from cpmpar.models import Models, choose
 from cpmpar.stepper import Stepper
 
-TWO_PHASE_TIMERS = {"wall_ghosts", "gas_law"}
+TWO_PHASE_TIMERS = {"wall_ghosts", "gas_law"}   # a water-only scene pays the pocket detection only
 
 
 def _load(name, extra=()):
@@ -40,8 +40,10 @@ def test_water_only_dambreak_models():
     assert not m.phases.two_phase
     assert m.wall_ghosts is None and m.gas is None and not m.gradient.same_phase
     assert _active(m) == {"phases", "tank motion", "viscosity", "free surface", "PPE source",
-                          "pressure gradient", "stabilisation", "shifting", "collision",
+                          "air pockets", "pressure gradient", "stabilisation", "shifting", "collision",
                           "wall clearance"}
+    # a free-surface scene with no air region detects pockets, and holds none at set-up
+    assert m.air == "pockets" and m.pockets is not None and "no pocket at set-up" in m.details["air pockets"]
     # the fluid fills 800 of the 12 000 lattice cells of the 1.0 m x 0.3 m tank at l0 = 5 mm
     assert sv["empty"] == 12000 - 800
     assert m.reasons["free surface"] == "the fluid fills 7 % of the tank"
@@ -60,7 +62,7 @@ def test_water_only_run_books_no_two_phase_time_and_no_frame_transform(comm):
         st.destroy()
     assert not (timers & TWO_PHASE_TIMERS), timers
     assert {"viscosity", "free_surface", "ppe_source", "stabilisation", "shifting", "collision",
-            "wall_clearance"} <= timers
+            "wall_clearance", "pockets"} <= timers
     assert transforms == 0
 
 
@@ -94,7 +96,9 @@ def test_full_tank_has_no_free_surface():
 def test_connected_tank_builds_every_model():
     sc = _load("slosh_connected.toml")
     m = choose(sc)
-    assert _active(m) == set(Models.ORDER)
+    # air particles: the pocket model is off (the scene gives its air region as particles)
+    assert _active(m) == set(Models.ORDER) - {"air pockets"}
+    assert m.air == "particles" and m.pockets is None
     assert m.phases.compressible == 234 and m.phases.compressible_phases == [1]
     assert m.details["tank motion"].startswith("roll 3 deg at 3.6493 rad/s")
     assert "air gamma 1.4, p0 101325 Pa" in m.details["gas law"]

@@ -87,17 +87,17 @@ CASES = [
          0.02, dict(quick=0.214, full=0.45)),
     Case("connected", "slosh_connected.toml", 2, ["output.fields_every=0", "motion.type=none",
                                                   f"phase.air.p0={101325.0 + RING_DP}"],
-         dict(l0=0.01, dt=1e-3, rtol=1e-8, linearisation="current", ranks=2),
-         {"quick": dict(l0=[0.0125, 0.01], dt=[5e-4], linearisation=["initial"], ranks=[1]),
+         dict(l0=0.01, dt=1e-3, rtol=1e-8, linearisation="current", ranks=2, air="particles"),
+         {"quick": dict(l0=[0.0125, 0.01], dt=[5e-4], linearisation=["initial"], ranks=[1], air=["pockets"]),
           "full": dict(l0=[0.0125, 0.01, 0.0075, 0.005], dt=[2e-3, 5e-4, 2.5e-4], rtol=[1e-4],
-                       linearisation=["initial"], ranks=[1])},
+                       linearisation=["initial"], ranks=[1], air=["pockets"])},
          "|f / f_pf - 1|, the pocket ringing at rest", "the at-rest potential-flow model (cpmpar.reference.pocket_mode)",
          0.03, dict(quick=0.3, full=0.4)),
     # the main job (drivers/slosh.py): the tank rolled at resonance, P_A1's ringing after the impact
     Case("connected_roll", "slosh_connected.toml", 2, ["output.fields_every=0"],
-         dict(l0=0.01, dt=1e-3, rtol=1e-8, ranks=2),
-         {"quick": dict(l0=[0.0125, 0.01]),
-          "full": dict(l0=[0.0125, 0.01, 0.0075, 0.005], dt=[5e-4], rtol=[1e-4], ranks=[1])},
+         dict(l0=0.01, dt=1e-3, rtol=1e-8, ranks=2, air="particles"),
+         {"quick": dict(l0=[0.0125, 0.01], air=["pockets"]),
+          "full": dict(l0=[0.0125, 0.01, 0.0075, 0.005], dt=[5e-4], rtol=[1e-4], ranks=[1], air=["pockets"])},
          "|f / f_Eq8 - 1|, P_A1's dominant frequency after t = 3.1 s",
          "seed Eq. 8 at the adopted water mass (cpmpar.reference.pocket_mode)", 0.05, dict(quick=4.0, full=4.0)),
 ]
@@ -124,6 +124,8 @@ def knob_overrides(case, knobs):
             ov.append(f"numerics.source={v}")
         elif k == "linearisation":
             ov.append(f"seed.linearisation={'true' if v == 'initial' else 'false'}")
+        elif k == "air":
+            ov.append(f"physics.air={v}")
     if case.name == "piston":
         ov += tube_overrides(knobs["l0"])
     return ov
@@ -360,7 +362,7 @@ def run_study(mode, only=None, reuse=False, analyse_only=False):
 
 
 CSV_KEYS = ["case", "label", "knob", "l0", "dt", "cfl", "dt_max", "rtol", "radius", "source", "linearisation",
-            "ranks", "particles", "steps", "status", "t_reached", "end", "wall_s", "core_s", "step_wall_mean",
+            "air", "ranks", "particles", "steps", "status", "t_reached", "end", "wall_s", "core_s", "step_wall_mean",
             "quantity", "err", "mm_err"]
 
 

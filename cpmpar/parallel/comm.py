@@ -36,6 +36,14 @@ def allreduce_array(comm, a, op="sum"):
     return out
 
 
+def allsum_inplace(comm, a):
+    """Sum a contiguous array over the ranks in place (every rank gets the sum); for integer
+    arrays the sum is exact, so every rank count gives the same bits."""
+    if comm.size > 1:
+        comm.Allreduce(MPI.IN_PLACE, a, op=MPI.SUM)
+    return a
+
+
 def root_decides(comm, fn, *args, **kw):
     """Run ``fn`` on rank 0 and broadcast its result; an exception raised there is
     re-raised on every rank, so no rank is left waiting."""

@@ -62,13 +62,16 @@ def project_off_walls(vec, dist, wall_normal, radius):
     return out
 
 
-def surface_pressure(rho, normal, gravity, l0, offset=True):
+def surface_pressure(rho, normal, gravity, l0, offset=True, signed=False):
     """Gauge pressure of free-surface rows, Pa (see the module docstring).  ``gravity`` is
-    the effective body force g - a_tank, m/s^2: one vector, or one per row (a moving tank)."""
+    the effective body force g - a_tank, m/s^2: one vector, or one per row (a moving tank).
+    ``signed``: without the clip at 0 (a row under a surface that faces down, as the
+    underside of water over an air pocket, lies l0/2 above its surface)."""
     if not offset:
         return np.zeros(len(rho))
     head = -np.sum(normal * np.asarray(gravity, float), axis=-1)
-    return np.maximum(0.0, rho * 0.5 * l0 * head)
+    p = rho * 0.5 * l0 * head
+    return p if signed else np.maximum(0.0, p)
 
 
 class FreeSurface:
@@ -159,6 +162,9 @@ class FreeSurface:
             # in an accelerating tank the surface row's half-cell head is rho (g - a).n l0/2
             g_eff = g - s.tank_acceleration(ps["x"][F])
         p_surf = surface_pressure(s.rho_F, s.normal_out, g_eff, self.l0, self.offset)
+        # the signed head, for the rows that bound an air pocket (physics.pockets: the
+        # underside of water over a pocket lies l0/2 above its surface)
+        s.surf_head = surface_pressure(s.rho_F, s.normal_out, g_eff, self.l0, self.offset, signed=True)
         if self.offset:
             if s.have_pressure:
                 s.halo_update(("p",))

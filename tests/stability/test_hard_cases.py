@@ -74,7 +74,7 @@ def _common(summ, snaps, sc):
     y = first["position"][wat, 1]
     g = float(np.linalg.norm(sc.physics.gravity))
     scale = float(np.sum(first["density"][wat] * sc.scene.spacing ** 2 * g * (y - y.min())))
-    return bad, {"drift": (e1 - e0 - w) / scale, "e0": e0, "e1": e1, "wall_work": w,
+    return bad, {"drift": (e1 - e0 - w) / scale, "e0": e0, "e1": e1, "wall_work": w, "scale": scale,
                  "its_max": summ["ksp"]["its_max"], "fallbacks": summ["ksp"].get("fallbacks", {}),
                  "retries": summ["step_retries"]["total"], "fluid_x": snap["position"][fluid],
                  "umax": float(np.linalg.norm(snap["velocity"][fluid], axis=1).max())}
@@ -147,6 +147,64 @@ def _still_two_layer(comm, tmp):
             bad.append(f"energy gained {num['drift']:.2e}")
     assert_all(comm, not bad, "; ".join(bad))
 
+
+
+# ------------------------------------------------------------------------------------------
+# (b) a dam break hitting the far wall: the run-up jet and the overturning plunge
+
+H_DBW = 0.3   # m, the column height of scenes/dambreak_wall.toml
+DBW_SETS = ["scene.spacing=0.015", "time.end=1.6", "output.fields_every=0.1"]
+
+
+def _dambreak_plunge(comm, tmp):
+    """scenes/dambreak_wall.toml (Lobovsky's column, H = 0.3 m, 0.6 m long, in a 1.61 m
+    tank) at l0 = 0.015 m (H/20) to t = 1.6 s (t sqrt(g/H) = 9.1): the front hits the far
+    wall, runs up it, falls back and overturns onto the water still coming on, trapping air,
+    which the scene's default air model (pockets: no air region) tracks.  Bounds: the common
+    checks, with no energy gained (the impact and the plunge dissipate: drift <= 0); the
+    front reaches the wall (P_wall above 0.1 rho g H) no earlier than the ideal front speed
+    2 sqrt(g H) allows (t sqrt(g/H) = 1.68) and before t sqrt(g/H) = 2.6 (measured at 2.3
+    in the experiment); the impact's peak at P_wall above rho g H; at least one pocket
+    trapped after the run-up and at least one vented (the issue's "logs the cavities it
+    traps and vents").  The energy of every snapshot (0.1 s apart)
+    at most 5 % of the water's potential energy above the start's: before the impact the
+    collapse gains 2.5-3.1 % (the free surface's known gain; at H/15 on 2 ranks the impact
+    itself threw particles at up to 98 m/s, +185 %: docs/robustness.md)."""
+    out = os.path.join(tmp, "dambreak_plunge")
+    bad, num = _check(comm, out, "dambreak_wall.toml", DBW_SETS)
+    if comm.rank == 0 and not bad:
+        import run_helpers as rh
+        from cpmpar import scene as scene_mod
+        from cpmpar.post.energy import snapshot_budget
+        summ = rh.summary(out)
+        sc = scene_mod.load(os.path.join(SCENES, "dambreak_wall.toml"), overrides=DBW_SETS)
+        e_t = [snapshot_budget(sn, sc)["all"]["total"] for _, _, _, sn in rh.snapshots(out)]
+        gain = (max(e_t) - e_t[0]) / num["scale"]
+        t, cols = num["probes"]
+        p = cols["P_wall"]
+        rgh = 998.2 * 9.81 * H_DBW
+        scale = math.sqrt(9.81 / H_DBW)
+        hit = np.flatnonzero(p > 0.1 * rgh)
+        t_hit = float(t[hit[0]] * scale) if len(hit) else float("nan")
+        ev = (summ.get("pockets") or {}).get("events", {})
+        live = (summ.get("pockets") or {}).get("live", [])
+        report(f"(b) dam break on the far wall, {comm.size} rank(s): impact at t sqrt(g/H) = {t_hit:.2f}, "
+               f"P_wall peak {p.max() / rgh:.2f} rho g H; pocket events {ev}, {len(live)} at the end; "
+               f"energy at most {gain:+.2e} above the start, at the end {num['drift']:+.2e}; "
+               f"max|u| at the end {num['umax']:.2f} m/s; its max {num['its_max']}, retries {num['retries']}")
+        if not 1.68 <= t_hit <= 2.6:
+            bad.append(f"impact at t sqrt(g/H) = {t_hit:.2f}")
+        if p.max() < rgh:
+            bad.append(f"P_wall peak {p.max():.0f} Pa below rho g H")
+        if ev.get("formed", 0) < 1:
+            bad.append(f"no pocket trapped (events {ev})")
+        if ev.get("vented", 0) < 1:
+            bad.append(f"no pocket vented (events {ev})")
+        if num["drift"] > 0.0:
+            bad.append(f"energy gained {num['drift']:.2e} at the end")
+        if gain > 0.05:
+            bad.append(f"energy gained {gain:.2e} during the run")
+    assert_all(comm, not bad, "; ".join(bad))
 
 
 # ------------------------------------------------------------------------------------------
@@ -390,6 +448,7 @@ def _over_limit(comm, tmp):
 # ------------------------------------------------------------------------------------------
 CASES = {
     "a_still_two_layer": _still_two_layer,
+    "b_dambreak_plunge": _dambreak_plunge,
     "c_bagnold_piston": _bagnold,
     "d_u_tube_gamma_1.4": lambda comm, tmp: _u_tube(comm, tmp, 1.4),
     "d_u_tube_gamma_1.0": lambda comm, tmp: _u_tube(comm, tmp, 1.0),
