@@ -2,14 +2,17 @@
 and P ranks, before any work.
 
     whole run           s0 + steps T(N, P)
-    wall per step       T(N, P) = c0 + c0p [P > 1] + (c1 + c2 ((r_e / 2.1 l0)^2 - 1)) N / (P E(P)),
+    wall per step       T(N, P) = c0 + c0p [P > 1]
+                                  + (c1 + c2 ((r_e / 2.1 l0)^2 - 1) + c3 [air]) N / (P E(P)),
                         E(P) = E2^log2(P)
     steps               end / time.dt; or the steps of dt(t) = min(dt_max, cfl l0 / u(t)),
                         u(t) = min(U, ACCEL g t), U = max(2 sqrt(g h), wall speed of the motion)
 
-N is the number of particles of every kind (water, air, wall, dummy) and r_e the stencil
-radius (the pairs per particle grow as r_e^2).  s0 (start-up, s), c0 (s per step), c0p (the
-collectives' share of a step on more than one rank, s), c1 and c2 (s per particle-step) are
+N is the number of particles of every kind (water, air, wall, dummy), r_e the stencil
+radius (the pairs per particle grow as r_e^2) and [air] 1 in a scene with air particles
+(two phases: their wall ghosts, gas-law rows and interface stencils make every particle of
+the step dearer; the pocket air model has none).  s0 (start-up, s), c0 (s per step), c0p (the
+collectives' share of a step on more than one rank, s), c1, c2 and c3 (s per particle-step) are
 fitted to the accuracy-cost study's runs, with E2 the 2-rank parallel efficiency of `make
 bench`'s step (validation/accuracy_cost.py writes them, with the forecast's error on the
 study's own runs, into cost_model.json beside this module).  h is the height of the heavy
@@ -43,11 +46,12 @@ def load_model(path=None):
         return None
 
 
-def step_wall(model, n, ranks, radius=RADIUS_REF):
+def step_wall(model, n, ranks, radius=RADIUS_REF, air=False):
     """Predicted wall seconds of one step of n particles on ``ranks`` ranks, stencil radius
-    ``radius`` (r_e / l0)."""
+    ``radius`` (r_e / l0); ``air``: the scene has air particles."""
     eff = model["e2"] ** math.log2(ranks) if ranks > 1 else 1.0
-    c1 = model["c1"] + model.get("c2", 0.0) * ((radius / RADIUS_REF) ** 2 - 1.0)
+    c1 = (model["c1"] + model.get("c2", 0.0) * ((radius / RADIUS_REF) ** 2 - 1.0)
+          + (model.get("c3", 0.0) if air else 0.0))
     return model["c0"] + (model.get("c0p", 0.0) if ranks > 1 else 0.0) + c1 * n / (ranks * eff)
 
 
@@ -112,12 +116,12 @@ def steps(scene, u):
     return n, float(dt_min)
 
 
-def forecast(model, n, n_steps, end, ranks=(1, 2), radius=RADIUS_REF):
+def forecast(model, n, n_steps, end, ranks=(1, 2), radius=RADIUS_REF, air=False):
     """{P: (wall s per simulated s, wall s of the whole run)} for each rank count P: the
     steps' cost over the simulated time, and with the start-up s0."""
     out = {}
     for p in ranks:
-        per_step = step_wall(model, n, p, radius)
+        per_step = step_wall(model, n, p, radius, air)
         out[p] = (per_step * n_steps / end, model.get("s0", 0.0) + per_step * n_steps)
     return out
 
@@ -131,7 +135,9 @@ def scene_forecast(scene, arrays, model, ranks):
     hy = arrays["xt"][(arrays["kind"] == FLUID) & (arrays["phase"] == heavy), 1]
     u = speed_scale(scene, hy, scene.walls[0].polygon)
     n_steps, dt = steps(scene, u)
-    fc = (forecast(model, len(arrays["gid"]), n_steps, scene.time.end, ranks, scene.numerics.radius)
+    fluid = arrays["kind"] == FLUID
+    air = len(np.unique(arrays["phase"][fluid])) > 1
+    fc = (forecast(model, len(arrays["gid"]), n_steps, scene.time.end, ranks, scene.numerics.radius, air)
           if model else None)
     return {"speed_scale": u, "steps": n_steps, "dt": dt, "forecast": fc}
 

@@ -93,6 +93,11 @@ def test_forecast_formula():
     # a stencil radius of 2.1 sqrt(2) l0 doubles the pairs: c1 + c2 per particle-step
     assert cost.forecast(m, n, steps, end, (1,), radius=2.1 * math.sqrt(2))[1][1] == pytest.approx(
         1.0 + (2e-3 + 7e-6 * n) * steps, rel=1e-12)
+    # air particles add c3 per particle-step (a model without c3 has none)
+    m3 = dict(m, c3=1e-6)
+    assert cost.forecast(m3, n, steps, end, (2,), air=True)[2][1] == pytest.approx(
+        1.0 + (3e-3 + 6e-6 * n / (2 * 0.8)) * steps, rel=1e-12)
+    assert cost.forecast(m, n, steps, end, (2,), air=True) == cost.forecast(m, n, steps, end, (2,))
 
 
 def test_check_prints_the_forecast(tmp_path, monkeypatch):

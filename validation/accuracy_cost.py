@@ -281,10 +281,11 @@ def bench_efficiency(path=os.path.join(ROOT, "bench", "results.json")):
 
 def fit_cost_model(rows, e2=None):
     """Least-squares fit (in relative error) of
-    wall = s0 + steps (c0 + c0p [P > 1] + (c1 + c2 ((r/2.1)^2 - 1)) N / (P E)), E = 1
-    serially and E2 on 2 ranks, to every completed run (s0: start-up; c0: the per-step cost,
-    c0p its collectives' share on more than one rank; c1, c2 the per-particle cost, r the
-    stencil radius r_e / l0; each clipped at zero).  E2 is given (the benchmark's, from
+    wall = s0 + steps (c0 + c0p [P > 1] + (c1 + c2 ((r/2.1)^2 - 1) + c3 [air]) N / (P E)),
+    E = 1 serially and E2 on 2 ranks, to every completed run (s0: start-up; c0: the per-step
+    cost, c0p its collectives' share on more than one rank; c1, c2 the per-particle cost, r
+    the stencil radius r_e / l0; c3 the extra per-particle cost of a run with air particles;
+    each clipped at zero).  E2 is given (the benchmark's, from
     :func:`bench_efficiency`), or else scanned over (0.2, 1.2].  Returns the model dict of
     :mod:`cpmpar.cost`."""
     from cpmpar.cost import RADIUS_REF
@@ -293,6 +294,7 @@ def fit_cost_model(rows, e2=None):
     st = np.array([q["steps"] for q in ok], float)
     n = np.array([q["particles"] for q in ok], float)
     pr = np.array([q["ranks"] for q in ok])
+    air = np.array([(q.get("air_particles") or 0) > 0 for q in ok], float)
     b = np.array([q["wall_s"] for q in ok])
     w = 1.0 / np.maximum(b, 1e-3)
     par = pr > 1
@@ -301,7 +303,8 @@ def fit_cost_model(rows, e2=None):
     grid = [e2] if given else (np.arange(0.2, 1.2001, 0.005) if np.any(par) else [1.0])
     for e in grid:
         eff = np.where(par, pr * e ** np.log2(np.maximum(pr, 1)), 1.0)
-        A = np.column_stack([np.ones_like(st), st, st * par, st * n / eff, st * n * rad / eff])
+        A = np.column_stack([np.ones_like(st), st, st * par, st * n / eff, st * n * rad / eff,
+                             st * n * air / eff])
         if not np.any(par):
             A[:, 2] = 0.0
         coef, *_ = np.linalg.lstsq(A * w[:, None], b * w, rcond=None)
@@ -309,8 +312,9 @@ def fit_cost_model(rows, e2=None):
         res = float(np.sum(((A @ coef) * w - 1.0) ** 2))
         if best is None or res < best[0]:
             best = (res, float(e), coef)
-    _, e2, (s0, c0, c0p, c1, c2) = best
+    _, e2, (s0, c0, c0p, c1, c2, c3) = best
     return {"s0": float(s0), "c0": float(c0), "c0p": float(c0p), "c1": float(c1), "c2": float(c2),
+            "c3": float(c3),
             "e2": e2, "e2_from": "make bench" if given else "the fit",
             "n_serial_runs": int(np.sum(~par)), "n_parallel_runs": int(np.sum(par))}
 
@@ -352,6 +356,7 @@ def run_study(mode, only=None, reuse=False, analyse_only=False):
             rows.append(dict(case=case.name, label=label, knob=knob, scene=case.scene, overrides=ov, status=r["status"], t_reached=r["t_reached"], end=case.end[mode],
                              steps=int(r.get("steps") or 0),
                              particles=int(sum((r.get("counts") or {}).values())),
+                             air_particles=int((r.get("counts") or {}).get("air", 0)),
                              wall_s=float(r.get("wall_s") or 0.0),
                              step_wall_mean=float(np.mean(sw)) if len(sw) else math.nan,
                              quantity=qty, err=err, mm_err=extra.get("mm_err", math.nan),
@@ -523,8 +528,8 @@ def write_doc(rows, model, fc_err, mode, path, fig_path, csv_path):
     if model:
         errs = np.array([abs(e["err"]) for e in fc_err]) if fc_err else np.zeros(0)
         lines += ["## The cost forecast of `cpmpar check`", "",
-                  "`cpmpar/cost.py`: wall = s0 + steps (c0 + c0p [P > 1] + (c1 + c2 ((r_e / 2.1 l0)^2 - 1)) N "
-                  "/ (P E2^log2 P)), fitted to all this study's runs, serial and on 2 ranks (least squares in "
+                  "`cpmpar/cost.py`: wall = s0 + steps (c0 + c0p [P > 1] + (c1 + c2 ((r_e / 2.1 l0)^2 - 1) "
+                  "+ c3 [air]) N / (P E2^log2 P)), [air] 1 in a run with air particles, fitted to all this study's runs, serial and on 2 ranks (least squares in "
                   f"relative error), with the 2-rank efficiency E2 from {model.get('e2_from', 'the fit')}. "
                   "The steps come from the scene alone: end / time.dt, or the clock of "
                   "dt(t) = min(dt_max, cfl l0 / u(t)), u(t) = min(U, 2 g t), U = max(2 sqrt(g h), wall speed), "
@@ -532,11 +537,11 @@ def write_doc(rows, model, fc_err, mode, path, fig_path, csv_path):
                   "machine's other load moves their wall times by up to a few tens of per cent.",
                   "",
                   md_table(["s0 (s)", "c0 (s per step)", "c0p (s per step)", "c1 (µs per particle-step)", "c2 (µs)",
-                            "E2", "serial runs",
+                            "c3 (µs)", "E2", "serial runs",
                             "2-rank runs", "median \\|error\\|", "max \\|error\\|"],
                            [[f"{model['s0']:.2f}", f"{model['c0']:.2e}", f"{model['c0p']:.2e}",
                              f"{1e6 * model['c1']:.2f}",
-                             f"{1e6 * model['c2']:.2f}",
+                             f"{1e6 * model['c2']:.2f}", f"{1e6 * model.get('c3', 0.0):.2f}",
                              f"{model['e2']:.2f}", model["n_serial_runs"], model["n_parallel_runs"],
                              _pct(float(np.median(errs)) if len(errs) else math.nan),
                              _pct(float(errs.max()) if len(errs) else math.nan)]]),
@@ -547,8 +552,9 @@ def write_doc(rows, model, fc_err, mode, path, fig_path, csv_path):
                              _pct(e["err"], 2)] for e in fc_err]),
                   ""]
     lines += ["## Not in this study yet", "",
-              "* Air particles against no air (a pocket model) where both are valid: the pocket model is not "
-              "merged (see docs/two_phase.md).",
+              "* The air model beyond the connected tank: the U-tube and the piston with pockets against "
+              "particles are hand runs (docs/two_phase.md, \"The two air models measured against each "
+              "other\"); the piston is not a case for pockets (its column stands on its air).",
               "* The forecast has no term for the flow's development: a step of a violent flow (more "
               "solver iterations, surface and splash rows) costs more than a step of the same particles "
               "at rest, so the runs of one scene can differ from it in opposite directions.", ""]
