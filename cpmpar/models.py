@@ -142,15 +142,6 @@ def choose(scene, survey=None):
     else:
         m.air, air_why = air, f"physics.air = {air!r}"
     pockets_on = m.air == "pockets" and survey["empty"] > 0
-    # air pockets at set-up: the voids that hold an air region, and the closed voids besides
-    # the atmosphere (the largest other one) that are large enough
-    setup_pockets = 0
-    if pockets_on:
-        from .physics.pockets import FORM_AREA
-        vs = survey["voids"]
-        setup_pockets = (sum(1 for v in vs if v["regions"])
-                         + sum(1 for v in vs if not v["regions"] and not v["open"]
-                               and v["area"] >= FORM_AREA * l0 * l0 * (1 - 1e-9)))
 
     incompressible = sum(survey["phases"].values()) > phases.compressible
     if incompressible:

@@ -307,7 +307,7 @@ class Stepper:
         self._solve(s)
         T.lap("halo")
         self._correct(s)
-        if want_probes and self.probe_names():
+        if want_probes and (self.scene.probes or self.models.pockets is not None):
             self.probe_values = self.sample_probes(s.tn1, s.grid, frame)
         T.lap("probes")
         return self._commit(s)

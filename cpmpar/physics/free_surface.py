@@ -161,10 +161,10 @@ class FreeSurface:
         if s.frame is not None and len(F):
             # in an accelerating tank the surface row's half-cell head is rho (g - a).n l0/2
             g_eff = g - s.tank_acceleration(ps["x"][F])
-        p_surf = surface_pressure(s.rho_F, s.normal_out, g_eff, self.l0, self.offset)
-        # the signed head, for the rows that bound an air pocket (physics.pockets: the
-        # underside of water over a pocket lies l0/2 above its surface)
+        # the signed head, kept for the rows that bound an air pocket (physics.pockets: the
+        # underside of water over a pocket lies l0/2 above its surface); p_surf clips it at 0
         s.surf_head = surface_pressure(s.rho_F, s.normal_out, g_eff, self.l0, self.offset, signed=True)
+        p_surf = np.maximum(0.0, s.surf_head)
         if self.offset:
             if s.have_pressure:
                 s.halo_update(("p",))

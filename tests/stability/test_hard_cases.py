@@ -114,6 +114,7 @@ def _check(comm, out, scene_file, sets, moving=False):
             if n_out:
                 bad.append(f"{n_out} fluid particles outside the tank")
             num["probes"] = probes
+            num["scene"] = sc
         return bad, num
     return [], {}
 
@@ -174,18 +175,15 @@ def _dambreak_plunge(comm, tmp):
     bad, num = _check(comm, out, "dambreak_wall.toml", DBW_SETS)
     if comm.rank == 0 and not bad:
         import run_helpers as rh
-        from cpmpar import scene as scene_mod
         from cpmpar.post.energy import snapshot_budget
         summ = rh.summary(out)
-        sc = scene_mod.load(os.path.join(SCENES, "dambreak_wall.toml"), overrides=DBW_SETS)
-        e_t = [snapshot_budget(sn, sc)["all"]["total"] for _, _, _, sn in rh.snapshots(out)]
+        e_t = [snapshot_budget(sn, num["scene"])["all"]["total"] for _, _, _, sn in rh.snapshots(out)]
         gain = (max(e_t) - e_t[0]) / num["scale"]
         t, cols = num["probes"]
         p = cols["P_wall"]
         rgh = 998.2 * 9.81 * H_DBW
-        scale = math.sqrt(9.81 / H_DBW)
         hit = np.flatnonzero(p > 0.1 * rgh)
-        t_hit = float(t[hit[0]] * scale) if len(hit) else float("nan")
+        t_hit = float(t[hit[0]] * math.sqrt(9.81 / H_DBW)) if len(hit) else float("nan")
         ev = (summ.get("pockets") or {}).get("events", {})
         live = (summ.get("pockets") or {}).get("live", [])
         report(f"(b) dam break on the far wall, {comm.size} rank(s): impact at t sqrt(g/H) = {t_hit:.2f}, "
