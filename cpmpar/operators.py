@@ -149,9 +149,9 @@ def _fit(x, i, cand, ncand, R, wcode, nbfit, d, tol, A, w, M, L, s):
         for k in range(d):
             h[k] = (x[j, k] - x[i, k]) / R
             rr += h[k] * h[k]
-        r = np.sqrt(rr)
-        if r >= 1.0:
+        if rr >= 1.0:
             continue
+        r = np.sqrt(rr)
         wt = _weight(r * R, R, wcode)
         if wt <= 0.0:
             continue
@@ -164,11 +164,16 @@ def _fit(x, i, cand, ncand, R, wcode, nbfit, d, tol, A, w, M, L, s):
         return False, cnt
     for a in range(nbfit):
         for b in range(a + 1):
-            v = 0.0
-            for t in range(cnt):
-                v += w[t] * A[t, a] * A[t, b]
-            M[a, b] = v
-            M[b, a] = v
+            M[a, b] = 0.0
+    for t in range(cnt):
+        wt = w[t]
+        for a in range(nbfit):
+            wa = wt * A[t, a]
+            for b in range(a + 1):
+                M[a, b] += wa * A[t, b]
+    for a in range(nbfit):
+        for b in range(a):
+            M[b, a] = M[a, b]
     # a stencil thin in one direction (nearly collinear) passes the scaled pivot test with
     # enormous coefficients: require comparable second moments in every direction
     big = 0.0
