@@ -5,7 +5,7 @@ Run::
     python bench/bench_step.py                                  # serial, 2e4 and 1e5
     mpirun -n 2 python -m mpi4py bench/bench_step.py            # 2 ranks
     python bench/bench_step.py --sizes 2e4 --steps 5            # fewer steps
-    python bench/bench_step.py --set solver.reuse_pc=5          # any scene override
+    python bench/bench_step.py --set solver.reuse_pc=0          # any scene override
     python bench/bench_step.py --kernels                        # + neighbour/coefficient kernels
     python bench/bench_step.py --scene scenes/slosh_connected.toml --spacing 0.005 --dt 5e-4
 
@@ -19,7 +19,7 @@ Reported per case (slowest rank, timed steps only):
 
 * ``us_per_particle_step``       wall seconds / (particles x steps) x 1e6
 * ``us_per_particle_step_core``  the same x ranks: core-microseconds, constant under perfect
-                                 scaling (the issue's target: <= 15 at 1e5)
+                                 scaling (the target: <= 3 at 1e5)
 * ``us_per_particle_step_core_median``  from the median step instead of the total (less
                                  sensitive to other processes on a shared machine)
 * ``phases_us_core``             the split by phase and model of the step
@@ -317,7 +317,7 @@ def main(argv=None):
                     help="first run untimed to this time, s, with the automatic step "
                          "(times a developed flow)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="scene override, e.g. solver.reuse_pc=5 (repeatable)")
+                    help="scene override, e.g. solver.reuse_pc=0 (repeatable)")
     ap.add_argument("--kernels", action="store_true",
                     help="also time the neighbour/coefficient kernels (serial)")
     ap.add_argument("--ppe-sign", action="store_true",

@@ -54,7 +54,7 @@ def jobs(quick):
         io = ["--particles", "1e5"]
         par = ["--sizes", "1e4,1e5,4e5", "--reuse"]
         step = ["--sizes", "2e4,1e5", "--steps", "10"]
-        st_n, reuse = "1e5", ["--sizes", "1e5", "--steps", "10", "--set", "solver.reuse_pc=5"]
+        st_n, reuse = "1e5", ["--sizes", "1e5", "--steps", "10", "--set", "solver.reuse_pc=0"]
     out = []
     for r in (1, NP):
         out.append(("io", str(r), r, "bench_io.py", io, 300))
@@ -64,9 +64,10 @@ def jobs(quick):
         extra = ["--kernels", "--ppe-sign"] if r == 1 else []
         out.append(("step", str(r), r, "bench_step.py", step + extra, 900))
     if not reuse:
-        reuse = ["--sizes", st_n, "--steps", "4", "--set", "solver.reuse_pc=5"]
+        reuse = ["--sizes", st_n, "--steps", "4", "--set", "solver.reuse_pc=0"]
+    # the step with a fresh AMG hierarchy every step (the default re-uses it, solver.reuse_pc)
     for r in (1, NP):
-        out.append(("step", f"{r}_reuse", r, "bench_step.py", reuse, 600))
+        out.append(("step", f"{r}_fresh_amg", r, "bench_step.py", reuse, 600))
     if not quick:
         # steps of the developed collapse (T = t sqrt(2g/a) = 1.4), with the PPE sign test
         # (1e4 particles: reaching t = 0.1 s takes ~1200 untimed steps)
@@ -222,7 +223,7 @@ def _txt(header, rows):
     return "\n".join("  ".join(c.rjust(w[i]) for i, c in enumerate(r)) for r in cols)
 
 
-TARGET_CORE_US = 15.0   # the target at 1e5 particles, core-us per particle-step
+TARGET_CORE_US = 3.0    # the target at 1e5 particles (2D, PPE included), core-us per particle-step
 
 
 def summary_rows(R):
@@ -265,7 +266,7 @@ def tables(R):
         return f"{v[0]:.2f}/{v[1]:.2f}" + (f" ({v[2]:.2f})" if v[2] is not None else "")
     step = R.get("step", {})
     rows = []
-    variants = {"reuse": "AMG reuse", "developed": "developed flow",
+    variants = {"fresh_amg": "AMG rebuilt every step", "developed": "developed flow",
                 "yield": "MPI yield"}
 
     def variant(key):

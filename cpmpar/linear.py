@@ -64,6 +64,11 @@ DIRECT_PACKAGES = ("mumps", "superlu_dist")
 # iterate: on the 2-rank U-tube system BiCGStab took 122 iterations from the initial guess but
 # did not converge in 300 from FGMRES's stalled iterate
 TRUE_RESIDUAL_SLACK = 10.0   # a fallback's answer is accepted up to this times the tolerance
+# a re-used AMG hierarchy is dropped (rebuilt at the next solve) after a solve that took more
+# than this many iterations beyond the solve that built it: a hierarchy costs about as much
+# as 9 iterations (docs/performance.md, "AMG hierarchy re-use"), so a stale one is kept only
+# while it is cheaper than a rebuild.  Iteration counts are global, so every rank decides alike.
+REUSE_EXTRA_ITS = 2
 
 
 def _reason_names(PETSc):
@@ -106,6 +111,7 @@ class PressureSolver:
         self._row_ids = None
         self._reused = 0
         self._fresh = False
+        self._its_built = 0
         self._reasons = _reason_names(PETSc)
         self._stage = {}
         self.last = {}
@@ -124,8 +130,10 @@ class PressureSolver:
         ``indptr``/``cols``/``vals`` is the local CSR with global column indices (sorted in
         each row).  ``x0`` is the initial guess (the previous pressure).  ``row_ids``
         (optional, e.g. the particles' gids) names the unknown of each local row: with it,
-        the AMG hierarchy is re-used (``cfg.reuse_pc``) only while every rank's rows hold the
-        same unknowns, since after a migration the same row counts can hold other particles.
+        the AMG hierarchy is re-used (``cfg.reuse_pc``, at most that many solves in a row)
+        only while every rank's rows hold the same unknowns, since after a migration the same
+        row counts can hold other particles, and only while a solve with it takes at most
+        :data:`REUSE_EXTRA_ITS` iterations more than the solve that built it.
         Returns the local solution and records timings/iterations in ``self.last``.
 
         Every decision that leads to a collective call (KSP reset after a change of the
@@ -178,6 +186,10 @@ class PressureSolver:
         self.ksp.solve(b, x)
         reason = self.ksp.getConvergedReason()
         its = self.ksp.getIterationNumber()
+        if not reuse:
+            self._its_built = its
+        elif its > self._its_built + REUSE_EXTRA_ITS:
+            self._fresh = True
         hist = self.ksp.getConvergenceHistory()
         retried = 0
         fallback = None

@@ -174,7 +174,7 @@ SCHEMA = {
                               "0: fail at once)"),
         "ksp_type": F(STR, "fgmres", doc="default Krylov method (-ppe_ksp_type wins)"),
         "pc_type": F(STR, "hypre", doc="default preconditioner (-ppe_pc_type wins)"),
-        "reuse_pc": F(INT, 0, _nonneg, doc="reuse the AMG hierarchy for this many steps (0: never)"),
+        "reuse_pc": F(INT, 10, _nonneg, doc="re-use the AMG hierarchy for up to this many steps, while every rank's rows hold the same particles and a solve takes at most 2 iterations more than the one that built it (0: rebuild every step)"),
     },
     "parallel": {
         "decomposition": F(STR, "rcb", _choice("rcb", "slabs"), doc="recursive bisection or slabs"),

@@ -449,6 +449,7 @@ class Simulation:
                     "its_mean": (st.stats["its_sum"] / steps) if steps else 0.0,
                     "its_max": int(st.stats.get("its_max", 0)),
                     "its_total": int(st.stats.get("its_sum", 0)), "solves": steps,
+                    "amg_reused": int(st.stats.get("pc_reused", 0)),
                     "retries": int(st.stats.get("retries", 0)),
                     "fallbacks": {k[len("fallback_"):]: int(v) for k, v in st.stats.items()
                                   if k.startswith("fallback_")}},

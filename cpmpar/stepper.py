@@ -617,6 +617,7 @@ class Stepper:
         self.stats["steps"] += 1
         self.stats["its_sum"] += info["its"]
         self.stats["its_max"] = max(self.stats["its_max"], info["its"])
+        self.stats["pc_reused"] += bool(info["reused"])
         if info.get("retried_its") or info.get("fallback"):
             self.stats["retries"] += 1
         if info.get("fallback"):

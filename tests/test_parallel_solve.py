@@ -219,6 +219,46 @@ def test_serial_solver_reuse_pc_same_answer():
     assert np.linalg.norm(u1 - u0) / np.linalg.norm(u0) < 1e-8
 
 
+def test_serial_reuse_dropped_when_iterations_grow():
+    """A re-used hierarchy that costs more than REUSE_EXTRA_ITS iterations beyond the solve
+    that built it is rebuilt at the next solve: the system of one cloud, then three times
+    that of another cloud with the same ids (measured: 7 iterations fresh, 18 on the stale
+    hierarchy, 8 after the rebuild, which is then re-used).  Every answer meets the tolerance."""
+    from mpi4py import MPI
+    from cpmpar.linear import REUSE_EXTRA_ITS, PressureSolver
+    from cpmpar.parallel.comm import exscan
+    from cpmpar.scene import SolverCfg
+    comm = MPI.COMM_SELF
+    systems = []
+    for seed, jitter in ((7, 0.2), (11, 0.3)):
+        gid, x, l0 = cloud(30, seed=seed, jitter=jitter)
+        ps, dec, ex = distribute(comm, gid, x)
+        n = ps.n_own
+        ps["row"] = exscan(comm, n) + np.arange(n, dtype=np.int64)
+        ex.build_halo(ps, dec, 3.1 * l0, ["gid", "x", "row"])
+        systems.append((ps["gid"][:n].copy(),) + assemble(ps, l0, 2.1 * l0, 3.1 * l0)[:4])
+    assert np.array_equal(systems[0][0], systems[1][0])
+    cfg = SolverCfg(rtol=1e-10, atol=1e-50, max_it=300, ksp_type="fgmres", pc_type="hypre",
+                    reuse_pc=5)
+    s = PressureSolver(comm, cfg)
+    log = []
+    try:
+        for ids, ip, c, v, b in (systems[0], systems[1], systems[1], systems[1]):
+            u = s.solve(len(ids), ip, c, v, b, np.zeros(len(ids)), row_ids=ids)
+            A = np.zeros((len(ids), len(ids)))
+            A[np.repeat(np.arange(len(ids)), np.diff(ip)), c] = v
+            log.append((s.last["its"], s.last["reused"],
+                        np.linalg.norm(A @ u - b) / np.linalg.norm(b)))
+    finally:
+        s.destroy()
+    its, reused, res = zip(*log)
+    report(f"its {its}, reused {reused}, relative residuals {res}")
+    assert its[1] > its[0] + REUSE_EXTRA_ITS, its      # the stale hierarchy is poor here
+    assert reused == (False, True, False, True), log
+    assert its[3] <= its[2] + REUSE_EXTRA_ITS, its
+    assert max(res) < 1e-9, res
+
+
 # ---------------------------------------------------------------------------------------
 # MPI
 @pytest.mark.mpi(min_size=2)

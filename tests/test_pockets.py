@@ -403,7 +403,9 @@ def test_pockets_survive_checkpoint_and_restart(tmp_path):
     if comm.size > 1:
         pytest.skip("serial")
     path = os.path.join(SCENES, "slosh_connected.toml")
-    base = ["physics.air=pockets", "output.fields_every=0", "output.checkpoint_wall=0"]
+    # bit for bit needs a fresh AMG hierarchy every step (a restart starts with one)
+    base = ["physics.air=pockets", "output.fields_every=0", "output.checkpoint_wall=0",
+            "solver.reuse_pc=0"]
 
     def run(out, end, restart=None):
         sc = scene.load(path, overrides=base + [f"time.end={end}"])

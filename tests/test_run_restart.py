@@ -6,6 +6,9 @@
   from the older checkpoint (checkpoint.prev.h5) in a directory that already holds the
   later output, with the automatic (CFL) time step: the later snapshots and probe rows are
   dropped and written again, identically.
+* The bitwise checks run with ``solver.reuse_pc = 0``: a restart builds a fresh AMG
+  hierarchy at its first step where the uninterrupted run may re-use an older one (the
+  default), so with re-use the two agree to the solver tolerance, checked to RESTART_TOL.
 * Another rank count: a checkpoint written on 2 ranks and continued on 1 (and one written
   on 1 and continued on 2) agrees with the uninterrupted run to RESTART_TOL = 1000 rtol,
   with rtol = solver.rtol = 1e-8, so 1e-5 relative.  Why this tolerance: each pressure solve
@@ -25,13 +28,14 @@ import pytest
 
 from conftest import assert_all, report, sub_comm
 from run_helpers import (DT, SCENE, SPACING, assert_conforms, assert_probe_rows, by_id,
-                         check_xdmf, cli, conforms, probes_h5, set_args, sha256, snapshots,
-                         summary, run_api)
+                         check_xdmf, cli, conforms, load, probes_h5, set_args, sha256,
+                         snapshots, summary, run_api)
 
 from cpmpar.io.checkpoint import read_checkpoint
 
 RTOL_SOLVER = 1e-8                 # scene default solver.rtol, checked below
 RESTART_TOL = 1e3 * RTOL_SOLVER
+EXACT = ["solver.reuse_pc=0"]      # bitwise restarts: a fresh AMG hierarchy every step
 
 
 def _serial(comm):
@@ -76,12 +80,13 @@ def compare_checkpoints(comm, a, b):
     return bad
 
 
-def _split_vs_whole(comm, root):
+def _split_vs_whole(comm, root, extra=EXACT):
     """40 steps in one run (whole/) and 20 + 20 after a restart (split/)."""
     whole, split = os.path.join(root, "whole"), os.path.join(root, "split")
-    codes = [run_api(comm, whole, 0.04)[0], run_api(comm, split, 0.02)[0]]
+    codes = [run_api(comm, whole, 0.04, extra=extra)[0], run_api(comm, split, 0.02, extra=extra)[0]]
     x, m20 = _ckpt(comm, os.path.join(split, "checkpoint.h5"))
-    codes.append(run_api(comm, split, 0.04, restart=os.path.join(split, "checkpoint.h5"))[0])
+    codes.append(run_api(comm, split, 0.04, restart=os.path.join(split, "checkpoint.h5"),
+                         extra=extra)[0])
     return whole, split, codes, m20
 
 
@@ -108,11 +113,28 @@ def test_restart_same_ranks_bitwise_serial(comm, tmp_path):
 
 
 @pytest.mark.timeout(300)
+def test_restart_with_amg_reuse_within_tolerance(comm, tmp_path):
+    """With the default solver.reuse_pc the uninterrupted run re-uses AMG hierarchies
+    across step 20 while the restart builds a fresh one there: the two agree within
+    RESTART_TOL, and both runs did re-use hierarchies."""
+    _serial(comm)
+    whole, split, codes, m20 = _split_vs_whole(comm, str(tmp_path), extra=())
+    assert codes == [0, 0, 0] and m20["step"] == 20
+    errs = _compare_tol(whole, split, load(0.04).l0)
+    reused = (summary(whole)["ksp"]["amg_reused"], summary(split)["ksp"]["amg_reused"])
+    report(f"re-use on, restart at step 20: {reused} of 40 solves re-used; " +
+           ", ".join(f"{k} {v:.2e}" for k, v in errs.items()))
+    assert min(reused) > 0, reused
+    assert max(errs.values()) <= RESTART_TOL, errs
+    assert_conforms(split)
+
+
+@pytest.mark.timeout(300)
 def test_restart_from_older_checkpoint_cfl_dt(comm, tmp_path):
     """Automatic dt; restart from checkpoint.prev.h5 inside a copy of the finished run."""
     _serial(comm)
     # dt = cfl l0 / max|u| falls from dt_max = 1 ms to ~0.5 ms as the column collapses
-    cfl = ["time.cfl=0.01", "time.dt_max=1e-3", "output.checkpoint_every=0.02"]
+    cfl = ["time.cfl=0.01", "time.dt_max=1e-3", "output.checkpoint_every=0.02"] + EXACT
     a = str(tmp_path / "a")
     code, sc = run_api(comm, a, 0.04, dt=None, extra=cfl)
     assert code == 0 and sc.time.dt is None
