@@ -17,7 +17,9 @@
   rtol times the amplification from residual to error.  That amplification is bounded by the
   condition number of the PPE.  We allow a factor of 1000 for it and for the 10 steps of
   accumulation.  Pressures are compared relative to the largest |p|, velocities relative to
-  the largest |u|, and positions relative to l0.  Measured: about 1e-14, round-off.
+  the largest |u|, and positions relative to l0.  Measured without AMG re-use: about 1e-14,
+  round-off; with the default re-use the solves differ at the solver tolerance (3e-8 in
+  pressure in test_restart_with_amg_reuse_within_tolerance).
 """
 import math
 import os
