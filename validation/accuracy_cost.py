@@ -80,17 +80,19 @@ CASES = [
          "|f / f_th - 1|, gamma = 1.4", "the air spring, f = sqrt(gamma p0 / (rho_w L_w L_a)) / 2 pi",
          0.02, dict(quick=1.5, full=2.0)),
     Case("dambreak", "dambreak.toml", 1, ["output.fields_every=0"],
-         dict(l0=0.005, cfl=0.1, rtol=1e-8),
-         {"quick": dict(l0=[0.01, 0.005, 0.0025], cfl=[0.2, 0.4], rtol=[1e-4]),
-          "full": dict(l0=[0.01, 0.005, 0.0025, 0.00125], cfl=[0.05, 0.2, 0.4], rtol=[1e-2, 1e-4, 1e-6])},
+         dict(l0=0.005, cfl=0.1, rtol=1e-8, amg_reuse=10),
+         {"quick": dict(l0=[0.01, 0.005, 0.0025], cfl=[0.2, 0.4], rtol=[1e-4], amg_reuse=[0]),
+          "full": dict(l0=[0.01, 0.005, 0.0025, 0.00125], cfl=[0.05, 0.2, 0.4], rtol=[1e-2, 1e-4, 1e-6],
+                       amg_reuse=[0])},
          "max over 1.5 < T < T_end of |Z / Z_finest - 1|", "the finest run of the spacing sweep",
          0.02, dict(quick=0.214, full=0.45)),
     Case("connected", "slosh_connected.toml", 2, ["output.fields_every=0", "motion.type=none",
                                                   f"phase.air.p0={101325.0 + RING_DP}"],
-         dict(l0=0.01, dt=1e-3, rtol=1e-8, linearisation="current", ranks=2, air="particles"),
-         {"quick": dict(l0=[0.0125, 0.01], dt=[5e-4], linearisation=["initial"], ranks=[1], air=["pockets"]),
+         dict(l0=0.01, dt=1e-3, rtol=1e-8, linearisation="current", ranks=2, air="particles", amg_reuse=10),
+         {"quick": dict(l0=[0.0125, 0.01], dt=[5e-4], linearisation=["initial"], ranks=[1], air=["pockets"],
+                        amg_reuse=[0]),
           "full": dict(l0=[0.0125, 0.01, 0.0075, 0.005], dt=[2e-3, 5e-4, 2.5e-4], rtol=[1e-4],
-                       linearisation=["initial"], ranks=[1], air=["pockets"])},
+                       linearisation=["initial"], ranks=[1], air=["pockets"], amg_reuse=[0])},
          "|f / f_pf - 1|, the pocket ringing at rest", "the at-rest potential-flow model (cpmpar.reference.pocket_mode)",
          0.03, dict(quick=0.3, full=0.4)),
     # the main job (drivers/slosh.py): the tank rolled at resonance, P_A1's ringing after the impact
@@ -126,6 +128,8 @@ def knob_overrides(case, knobs):
             ov.append(f"seed.linearisation={'true' if v == 'initial' else 'false'}")
         elif k == "air":
             ov.append(f"physics.air={v}")
+        elif k == "amg_reuse":
+            ov.append(f"solver.reuse_pc={v:d}")
     if case.name == "piston":
         ov += tube_overrides(knobs["l0"])
     return ov
@@ -367,7 +371,7 @@ def run_study(mode, only=None, reuse=False, analyse_only=False):
 
 
 CSV_KEYS = ["case", "label", "knob", "l0", "dt", "cfl", "dt_max", "rtol", "radius", "source", "linearisation",
-            "air", "ranks", "particles", "steps", "status", "t_reached", "end", "wall_s", "core_s", "step_wall_mean",
+            "air", "amg_reuse", "ranks", "particles", "steps", "status", "t_reached", "end", "wall_s", "core_s", "step_wall_mean",
             "quantity", "err", "mm_err"]
 
 
@@ -477,6 +481,12 @@ def write_doc(rows, model, fc_err, mode, path, fig_path, csv_path):
         "against the case's reference; the cost is the run's core-seconds (wall seconds times ranks). "
         "The quick mode (`make validate`) runs short, coarse sweeps; the full mode "
         "(`drivers/accuracy_cost.py`) adds finer levels, smaller steps and more tolerances.",
+        "",
+        "The knobs and the scene keys they set: l0 `scene.spacing`; dt `time.dt`; cfl `time.cfl` (with "
+        "`time.dt_max` scaled alike); dt_max `time.dt_max`; rtol `solver.rtol`; radius `numerics.radius` "
+        "(r_e / l0); source `numerics.source`; linearisation `seed.linearisation` (initial: the seed's); "
+        "air `physics.air`; amg_reuse `solver.reuse_pc` (0: a fresh BoomerAMG hierarchy every step); "
+        "ranks the MPI rank count.",
         "",
         f"![error against core-seconds]({rel_fig})",
         "",
