@@ -10,6 +10,9 @@ SPEC.json: ``{"scene": path, "overrides": [...], "out": dir, "measure": [...],
 * ``"front"``     the dam-break front (:func:`cpmpar.post.dambreak.front`: the largest x
                   of a fluid particle with >= 3 fluid neighbours within 1.5 l0) every
                   ``every`` seconds of simulated time,
+* ``"energy"``    the energy budget (kinetic + potential + stored gas, all phases, J per
+                  unit width; :meth:`cpmpar.stepper.Stepper.energy`) at t = 0 and every
+                  ``every`` seconds of simulated time,
 * ``"final"``     the fluid state (gid, x, u, p, phase) at the end of the run.
 
 The run's own outputs (probes.h5/probes.csv, summary.json, fields.h5, log.txt) are in
@@ -70,7 +73,8 @@ def main(spec_path):
     measure = set(spec.get("measure", ()))
     every = float(spec.get("every", 0.0) or 0.0)
     t_wall0 = time.perf_counter()
-    rec = {"t": [], "umax": [], "uphase": [], "t_front": [], "front": [], "step_wall": []}
+    rec = {"t": [], "umax": [], "uphase": [], "t_front": [], "front": [], "step_wall": [],
+           "t_energy": [], "energy": []}
     res = {"status": "starting", "error": None, "t_reached": 0.0, "steps": 0,
            "ranks": comm.size, "spec": spec}
     final = None
@@ -117,14 +121,21 @@ def main(spec_path):
                 sp = phase_speeds(st, n_ph)
                 rec["umax"].append(float(sp.max()))
                 rec["uphase"].append(sp.tolist())
-            if "front" in measure and tn >= nxt[0] - 1e-12:
-                x = gather_fluid(st, ("gid", "x"))["x"]
-                if comm.rank == 0:
-                    rec["t_front"].append(tn)
-                    rec["front"].append(front(x, sc.l0))
+            if measure & {"front", "energy"} and tn >= nxt[0] - 1e-12:
+                if "front" in measure:
+                    x = gather_fluid(st, ("gid", "x"))["x"]
+                    if comm.rank == 0:
+                        rec["t_front"].append(tn)
+                        rec["front"].append(front(x, sc.l0))
+                if "energy" in measure:
+                    rec["t_energy"].append(tn)
+                    rec["energy"].append(st.energy()[0]["all"]["total"])
                 nxt[0] = tn + every
             return info
 
+        if "energy" in measure:
+            rec["t_energy"].append(0.0)
+            rec["energy"].append(st.energy()[0]["all"]["total"])
         st.step = step
         code = sim.run()
         res["status"] = ("completed" if code == 0 else

@@ -13,6 +13,14 @@ TITLE = "2. Dam break (Martin & Moyce)"
 A_DB = 0.1
 DB_RANKS = 2
 DB_LIMIT_S = 40 * 60
+# the acceptance (docs/validation.md, section 2)
+T_SHIFT = 0.175        # Martin & Moyce's gate-time correction in T (as mesh-based validations use)
+MM_TOL = 0.08          # |Z(T - T_SHIFT) / Z_M&M - 1| within this, 1.5 < T < 6
+U_MAX = 3.5            # m/s: 1.25 x the ideal front speed sqrt(2 g 2a) = 2.8 m/s
+ENERGY_MAX = 1.002     # (KE + PE) / E0 at every sample
+VOLUME_TOL = 0.01      # the interior specific volume at the end
+CONV_T = (2.0, 3.0, 4.0, 5.0)
+CONV_RATIO = 0.6       # |Z(a/4n) - Z(a/2n)| <= this x |Z(a/2n) - Z(a/n)| at each CONV_T
 
 
 def hand_runs_note(ctx):
@@ -24,12 +32,40 @@ def hand_runs_note(ctx):
             f"[validation_hand_runs.md]({ctx.hand_runs('dam-break')}).")
 
 
-def _front_errors(r):
+def _front_errors(r, shift=0.0):
+    """(T, Z, the M&M points compared, Z there, relative error) of a run's front, the model's
+    T taken ``shift`` earlier than the experiment's (the gate-time correction)."""
     tf, zf = r["rec"].get("t_front", np.zeros(0)), r["rec"].get("front", np.zeros(0))
     T, Z = dimensionless_time(tf, A_DB, G), zf / A_DB
-    sel = (MM_T > 1.5) & (MM_T < 6.0) & (MM_T <= (T[-1] if len(T) else 0.0))
-    z = np.interp(MM_T[sel], T, Z) if len(T) else np.zeros(0)
+    sel = (MM_T > 1.5) & (MM_T < 6.0) & (MM_T - shift <= (T[-1] if len(T) else 0.0))
+    z = np.interp(MM_T[sel] - shift, T, Z) if len(T) else np.zeros(0)
     return T, Z, MM_T[sel], z, z / MM_Z[sel] - 1
+
+
+def _energy_max(r):
+    """max over the samples of E / E0 (kinetic + potential, the floor at y = 0), or nan."""
+    e = r["rec"].get("energy", np.zeros(0))
+    return float(np.max(e) / e[0]) if len(e) > 1 and e[0] > 0 else math.nan
+
+
+def _convergence(runs):
+    """Z of the three finest levels at CONV_T (where all reached it): per time, the
+    differences d1 = Z(a/2n) - Z(a/n), d2 = Z(a/4n) - Z(a/2n), the ratio |d2 / d1| and the
+    observed order log2 |d1 / d2|; [] with fewer than three levels."""
+    if len(runs) < 3:
+        return []
+    out = []
+    lv = runs[-3:]
+    for tc in CONV_T:
+        zs = []
+        for r in lv:
+            T, Z = _front_errors(r)[:2]
+            zs.append(float(np.interp(tc, T, Z)) if len(T) and T[-1] >= tc else math.nan)
+        d1, d2 = zs[1] - zs[0], zs[2] - zs[1]
+        ratio = abs(d2 / d1) if d1 else math.inf
+        order = math.log2(abs(d1 / d2)) if d1 and d2 else math.nan
+        out.append(dict(T=tc, Z=zs, d1=d1, d2=d2, ratio=ratio, order=order))
+    return out
 
 
 def _release_rows(ctx, res_list):
@@ -93,58 +129,114 @@ def run(ctx):
                              f"(t = {end:.4f} s).")
         r = ctx.run(f"dambreak_a{n}", "dambreak.toml",
                     [f"scene.spacing={sp}", f"time.end={end:.6g}", "output.fields_every=0"],
-                    ranks=DB_RANKS, measure=("front", "umax", "final"), every=0.0025 if not ctx.quick else 0.005)
+                    ranks=DB_RANKS, measure=("front", "umax", "final", "energy"),
+                    every=0.0025 if not ctx.quick else 0.005)
         r["n"] = n
         r.setdefault("l0", sp)
         runs.append(r)
-    rows, summary_err = [], {}
+    rows, summary_err, shift_err = [], {}, {}
     from cpmpar.post.volume import interior_cell_area
     # the release reference is a grid of a/100: spacings up to a/40 resolve its toe
     rel_rows, rel_nums = _release_rows(ctx, [n for n in res_list if n <= 40])
-    areas = {}
+    areas, umax, emax = {}, {}, {}
     for r in runs:
         if "final_x" in r["rec"] and len(r["rec"]["final_x"]):
             areas[r["n"]] = interior_cell_area(r["rec"]["final_x"], r["l0"])[0]
+        u = r["rec"].get("umax", np.zeros(0))
+        umax[r["n"]] = float(np.max(u)) if len(u) else math.nan
+        emax[r["n"]] = _energy_max(r)
     path, rel = ctx.fig("dambreak.png")
     p = plt()
     fig, ax = p.subplots(1, 2, figsize=(11, 4))
+    pts = MM_T[(MM_T > 1.5) & (MM_T < 6)]
     for r in runs:
         T, Z, Tm, z, e = _front_errors(r)
-        summary_err[r["n"]] = e
+        Ts, e_s = _front_errors(r, T_SHIFT)[2], _front_errors(r, T_SHIFT)[4]
+        summary_err[r["n"]], shift_err[r["n"]] = e, e_s
         ax[0].plot(T, Z, label=f"cpmpar a/{r['n']}")
+        if len(e_s):
+            ax[1].plot(Ts, 100 * e_s, "o-", label=f"a/{r['n']}, T + {T_SHIFT}")
         if len(e):
-            ax[1].plot(Tm, 100 * e, "o-", label=f"a/{r['n']}")
+            ax[1].plot(Tm, 100 * e, ":", color=ax[1].lines[-1].get_color() if len(e_s) else None, lw=0.8)
         n1 = len(r["rec"]["final_gid"]) if "final_gid" in r["rec"] else None
-        rows.append([f"a/{r['n']} ({r['l0']:g} m)", status_line(r), r.get("counts", {}).get("water"),
-                     n1, fmt_pct(areas[r["n"]] - 1, 1) if r["n"] in areas else "", f"{r['wall_s']:.0f}"]
-                    + [fmt_pct(np.interp(tm, Tm, e) if tm in Tm else math.nan, 1) for tm in MM_T[(MM_T > 1.5) & (MM_T < 6)]]
-                    + [fmt_pct(np.max(np.abs(e)) if len(e) else math.nan, 1)])
+        rows.append([f"a/{r['n']} ({r['l0']:g} m)", status_line(r), f"{r['t_reached'] * fac:.2f}",
+                     r.get("counts", {}).get("water"), n1,
+                     fmt_pct(areas[r["n"]] - 1, 1) if r["n"] in areas else "",
+                     f"{umax[r['n']]:.2f}", f"{emax[r['n']]:.4f}", f"{r['wall_s']:.0f}",
+                     fmt_pct(np.max(np.abs(e)) if len(e) else math.nan, 1),
+                     fmt_pct(np.max(np.abs(e_s)) if len(e_s) else math.nan, 1)])
     ax[0].plot(MM_T, MM_Z, "ks", label="Martin & Moyce (1952)")
-    ax[0].plot(MM_T, MM_Z * 1.1, "k:", lw=0.8, label="M&M +-10 %")
-    ax[0].plot(MM_T, MM_Z * 0.9, "k:", lw=0.8)
+    ax[0].plot(MM_T - T_SHIFT, MM_Z, "k^", mfc="none", label=f"M&M, T - {T_SHIFT} (gate time)")
     ax[0].set(xlabel="T = t sqrt(2g/a)", ylabel="Z = x_front / a", title="dam-break front", xlim=(0, 6.5))
     ax[0].legend()
-    ax[1].axhspan(-10, 10, color="g", alpha=0.1, label="criterion +-10 %")
+    ax[1].axhspan(-100 * MM_TOL, 100 * MM_TOL, color="g", alpha=0.1, label=f"criterion +-{100 * MM_TOL:g} %")
     ax[1].axhline(0, color="k", lw=0.5)
-    ax[1].set(xlabel="T", ylabel="Z / Z_M&M - 1 (%)", title="front relative to Martin & Moyce")
-    ax[1].legend()
+    ax[1].set(xlabel="T (M&M)", ylabel="Z / Z_M&M - 1 (%)",
+              title=f"front against M&M: T + {T_SHIFT} (solid), raw (dotted)")
+    ax[1].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     p.close(fig)
-    main = ([r for r in runs if r["n"] == 40] or runs)[-1]      # the criterion's spacing
-    e_main = summary_err[main["n"]]
-    ok = main["status"] == "completed" and len(e_main) > 0 and bool(np.all(np.abs(e_main) < 0.10))
+    # the criterion's spacings: a/40 and a/80 where they were run, else the finest
+    crit = [r for r in runs if r["n"] in (40, 80)] or runs[-1:]
+    conv = _convergence(runs)
+    checks = []
+    for r in crit:
+        n, e_s = r["n"], shift_err[r["n"]]
+        checks += [(f"a/{n} completed", r["status"] == "completed"),
+                   (f"a/{n} M&M (T + {T_SHIFT}) within +-{100 * MM_TOL:g} %",
+                    len(e_s) > 0 and bool(np.all(np.abs(e_s) <= MM_TOL))),
+                   (f"a/{n} max|u| <= {U_MAX} m/s", umax[n] <= U_MAX),
+                   (f"a/{n} E/E0 <= {ENERGY_MAX}", emax[n] <= ENERGY_MAX)]
+        if n in areas and n >= 40:
+            checks.append((f"a/{n} volume within +-{100 * VOLUME_TOL:g} %", abs(areas[n] - 1) <= VOLUME_TOL))
+    if conv:
+        checks.append((f"convergence ratio <= {CONV_RATIO} at T = {', '.join(f'{c:g}' for c in CONV_T)}",
+                       all(c["ratio"] <= CONV_RATIO for c in conv)))
+    ok = all(v for _, v in checks)
+    main = crit[-1]
+    e_main = shift_err[main["n"]]
     T_last = main["t_reached"] * fac
-    head = (["l0", "run", "water start", "water end", "volume at end", "wall s"]
-            + [f"T = {tm}" for tm in MM_T[(MM_T > 1.5) & (MM_T < 6)]] + ["max \\|err\\|"])
+    head = ["l0", "run", "T reached", "water start", "water end", "volume at end", "max \\|u\\| m/s",
+            "max E/E0", "wall s", "max \\|err\\| raw", f"max \\|err\\| T + {T_SHIFT}"]
+    pt_rows = [[f"a/{r['n']}"] + [fmt_pct(np.interp(tm, _front_errors(r, T_SHIFT)[2], shift_err[r["n"]])
+                                          if tm in _front_errors(r, T_SHIFT)[2] else math.nan, 1)
+                                  for tm in pts] for r in runs]
+    conv_rows = [[f"{c['T']:g}"] + [f"{z:.3f}" for z in c["Z"]]
+                 + [f"{c['d1']:+.3f}", f"{c['d2']:+.3f}", f"{c['ratio']:.2f}", f"{c['order']:.2f}"] for c in conv]
+    lv = [f"a/{r['n']}" for r in runs[-3:]]
+    conv_md = (md_table(["T"] + [f"Z {x}" for x in lv] + ["d1", "d2", "\\|d2 / d1\\|", "order"], conv_rows)
+               if conv else "(fewer than three spacings in this mode: no convergence check)")
+    check_md = "\n".join(f"* {'pass' if v else '**fail**'}: {k}" for k, v in checks)
     md = f"""Martin & Moyce (1952) column, `scenes/dambreak.toml`: a = 0.1 m wide, 2a high, in a
 1.0 x 0.3 m tank, automatic step (cfl 0.1, dt_max 2.5e-4 s), {DB_RANKS} ranks.  Front
 Z = x_front/a, x_front the largest x of a fluid particle with at least 3 fluid neighbours
 within 1.5 l0 (a detached droplet does not count; `cpmpar.post.dambreak.front`),
-sampled every 2.5 ms; T = t sqrt(2g/a).  Criterion: within +-10 % of Martin & Moyce at
-their points 1.5 < T < 6.  {' '.join(notes)}
+sampled every {2.5 if not ctx.quick else 5} ms; T = t sqrt(2g/a).  {' '.join(notes)}
+
+**Criterion** (at a/40 and a/80; in the quick mode at the finest spacing run).  The model
+releases the column at once, while the experiment's gate and the floor and surface tension at
+its thin tip slow the real front.  So the front is compared with Martin & Moyce with their T
+shifted by +{T_SHIFT} (the gate-time correction that mesh-based validations of this
+experiment use), within +-{100 * MM_TOL:g} % at their points 1.5 < T < 6; the raw error is
+reported beside it.  The model itself must converge: at T = {', '.join(f'{c:g}' for c in CONV_T)},
+|Z(a/80) - Z(a/40)| <= {CONV_RATIO} |Z(a/40) - Z(a/20)|.  And it must keep its budgets: no
+fluid particle faster than {U_MAX} m/s (1.25 x the ideal front speed), (KE + PE)/E0 <=
+{ENERGY_MAX} at every sample (every {2.5 if not ctx.quick else 5} ms, potential energy from the
+floor), the interior specific volume at the end within +-{100 * VOLUME_TOL:g} %.
+
+{check_md}
 
 {md_table(head, rows)}
+
+The front against Martin & Moyce with T + {T_SHIFT}, at their points:
+
+{md_table(["l0"] + [f"T = {tm}" for tm in pts], pt_rows)}
+
+Convergence of the front (Z at the three finest spacings; d1 = Z({lv[1] if len(lv) > 2 else "a/2n"}) -
+Z({lv[0] if len(lv) > 2 else "a/n"}), d2 the next difference; order = log2 \\|d1 / d2\\|):
+
+{conv_md}
 
 The a/{main['n']} run reached T = {T_last:.2f}.  "volume at end": the mean Voronoi cell of the
 interior particles against l0^2 (`cpmpar.post.volume.interior_cell_area`), the fluid's
@@ -177,15 +269,28 @@ So a smooth front about 10 % ahead at T = 3.3 and 5.1 is about 15 % ahead there 
 ![dam break]({rel})
 """
     errs = {f"a/{k}": (float(np.max(np.abs(v))) if len(v) else None) for k, v in summary_err.items()}
+    errs_s = {f"a/{k}": (float(np.max(np.abs(v))) if len(v) else None) for k, v in shift_err.items()}
+    raw_main = errs.get(f"a/{main['n']}")
     measured = (f"a/{main['n']}: Z {fmt_pct(float(e_main.min()) if len(e_main) else math.nan, 1)} .. "
-                f"{fmt_pct(float(e_main.max()) if len(e_main) else math.nan, 1)} vs M&M (T <= {T_last:.1f})")
-    return dict(criterion="Z within +-10 % of M&M, 1.5 < T < 6", measured=measured, passed=ok,
+                f"{fmt_pct(float(e_main.max()) if len(e_main) else math.nan, 1)} vs M&M at T + {T_SHIFT} "
+                f"(raw max {fmt_pct(raw_main if raw_main is not None else math.nan, 1)}); "
+                f"max|u| {umax[main['n']]:.2f} m/s, max E/E0 {emax[main['n']]:.4f}"
+                + (f"; convergence ratio {max(c['ratio'] for c in conv):.2f}" if conv else ""))
+    failed = [k for k, v in checks if not v]
+    return dict(criterion=(f"at a/40 and a/80: Z within +-{100 * MM_TOL:g} % of M&M at T + {T_SHIFT}, "
+                           f"1.5 < T < 6; converging; max|u| <= {U_MAX} m/s; E/E0 <= {ENERGY_MAX}; "
+                           f"volume +-{100 * VOLUME_TOL:g} %"),
+                measured=measured + (f"; fails: {'; '.join(failed)}" if failed else ""), passed=ok,
                 ranks=DB_RANKS, wall_s=total_wall(runs), figure=rel, runs=[run_info(r) for r in runs],
                 section=md,
-                numbers=dict(max_abs_err=errs, release=rel_nums,
+                numbers=dict(max_abs_err=errs, max_abs_err_shifted=errs_s, release=rel_nums,
+                             checks={k: bool(v) for k, v in checks},
+                             umax={f"a/{k}": v for k, v in umax.items()},
+                             energy_max={f"a/{k}": v for k, v in emax.items()},
+                             convergence=conv,
                              volume_at_end={f"a/{k}": v for k, v in areas.items()}, T_reached={f"a/{r['n']}": r["t_reached"] * fac for r in runs},
                              err_at_points={f"a/{k}": v.tolist() for k, v in summary_err.items()},
+                             err_at_points_shifted={f"a/{k}": v.tolist() for k, v in shift_err.items()},
                              wall_s={f"a/{r['n']}": r["wall_s"] for r in runs},
                              cost={f"a/{r['n']}": cost(r) for r in runs},
                              status={f"a/{r['n']}": r["status"] for r in runs}))
-
