@@ -93,20 +93,14 @@ def _release_rows(ctx, res_list):
 
 def run(ctx):
     fac = float(dimensionless_time(1.0, A_DB, G))      # T per second
-    # a/40 is the criterion's spacing; a/80 shows where the ideal-flow front converges
+    # a/40 and a/80 are the criterion's spacings; a/80 runs to T = 6.3 unless its estimate
+    # exceeds DB_LIMIT_S
     res_list = [10, 20] if ctx.quick else [10, 20, 40, 80]
     end_full = 0.16 if ctx.quick else 0.45            # T = 2.2 (quick), 6.3
     runs, notes = [], []
     for n in res_list:
         sp = A_DB / n
         end = end_full
-        if n == 80:
-            # a/80 only to T = 3.1: the early front's trend with l0.  Later, particles thrown
-            # off the surface at tens of m/s collapse the automatic step (1.5e-6 s at T = 4.3)
-            end = 3.1 / fac
-            notes.append(f"a/80 was run to T = 3.1 (t = {end:.4f} s) only: beyond that, particles "
-                         "thrown off the surface at 30-80 m/s shrink the automatic step to ~1e-6 s "
-                         "(below).")
         if n >= 40 and runs:
             # estimate the cost first: 20 steps at a/n, and the step count of a/(n/2) doubled
             # (the automatic step is cfl l0 / max|u|)
@@ -207,6 +201,11 @@ def run(ctx):
     lv = [f"a/{r['n']}" for r in runs[-3:]]
     conv_md = (md_table(["T"] + [f"Z {x}" for x in lv] + ["d1", "d2", "\\|d2 / d1\\|", "order"], conv_rows)
                if conv else "(fewer than three spacings in this mode: no convergence check)")
+    main40 = ([r for r in runs if r["n"] == 40] or runs)[-1]
+
+    def raw_at(r, tm):
+        Tm_r, e_r = _front_errors(r)[2], summary_err[r["n"]]
+        return fmt_pct(float(np.interp(tm, Tm_r, e_r)), 1) if tm in Tm_r else "n/a"
     check_md = "\n".join(f"* {'pass' if v else '**fail**'}: {k}" for k, v in checks)
     md = f"""Martin & Moyce (1952) column, `scenes/dambreak.toml`: a = 0.1 m wide, 2a high, in a
 1.0 x 0.3 m tank, automatic step (cfl 0.1, dt_max 2.5e-4 s), {DB_RANKS} ranks.  Front
@@ -261,8 +260,8 @@ unit T, the experiment 1.68, and the ideal shallow-water (Ritter) front 2.  The 
 slowed at its thin tip by the floor and by surface tension.  Method-notes section 8 quotes
 5-15 % for particle methods.  The digitised data are not smooth at T = 4.03 either: a
 quadratic or cubic fit through the other points with T > 1 passes 4.5-5.3 % above that point.
-So a smooth front about 10 % ahead at T = 3.3 and 5.1 is about 15 % ahead there (a/40:
-+10.6 / +15.5 / +9.7 %).
+So a front evenly ahead of a smooth curve is about 5 % further ahead at T = 4.03 than at
+T = 3.3 and 5.1 (raw, a/{main40['n']}: {raw_at(main40, 3.345)} / {raw_at(main40, 4.034)} / {raw_at(main40, 5.091)}).
 
 {hand_runs_note(ctx)}
 
