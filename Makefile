@@ -47,7 +47,7 @@ bench: setup
 ## PySPH's own dam break against cpmpar on the same machine (installs PySPH into .venv-peer)
 bench-peer: setup
 	tools/install_system_deps.sh g++
-	$(PY) bench/peer/run_peer.py
+	$(PY) bench/peer/run_peer.py --cfl 0.1 0.4
 
 validate: setup
 	$(PY) validation/run_validation.py
