@@ -129,6 +129,7 @@ def run(ctx):
         r.setdefault("l0", sp)
         runs.append(r)
     rows, summary_err, shift_err = [], {}, {}
+    at_raw, at_shift = {}, {}      # per spacing: {M&M point T: relative error}
     from cpmpar.post.volume import interior_cell_area
     # the release reference is a grid of a/100: spacings up to a/40 resolve its toe
     rel_rows, rel_nums = _release_rows(ctx, [n for n in res_list if n <= 40])
@@ -145,8 +146,9 @@ def run(ctx):
     pts = MM_T[(MM_T > 1.5) & (MM_T < 6)]
     for r in runs:
         T, Z, Tm, z, e = _front_errors(r)
-        Ts, e_s = _front_errors(r, T_SHIFT)[2], _front_errors(r, T_SHIFT)[4]
+        _, _, Ts, _, e_s = _front_errors(r, T_SHIFT)
         summary_err[r["n"]], shift_err[r["n"]] = e, e_s
+        at_raw[r["n"]], at_shift[r["n"]] = dict(zip(Tm, e)), dict(zip(Ts, e_s))
         ax[0].plot(T, Z, label=f"cpmpar a/{r['n']}")
         if len(e_s):
             ax[1].plot(Ts, 100 * e_s, "o-", label=f"a/{r['n']}, T + {T_SHIFT}")
@@ -193,9 +195,8 @@ def run(ctx):
     T_last = main["t_reached"] * fac
     head = ["l0", "run", "T reached", "water start", "water end", "volume at end", "max \\|u\\| m/s",
             "max E/E0", "wall s", "max \\|err\\| raw", f"max \\|err\\| T + {T_SHIFT}"]
-    pt_rows = [[f"a/{r['n']}"] + [fmt_pct(np.interp(tm, _front_errors(r, T_SHIFT)[2], shift_err[r["n"]])
-                                          if tm in _front_errors(r, T_SHIFT)[2] else math.nan, 1)
-                                  for tm in pts] for r in runs]
+    pt_rows = [[f"a/{r['n']}"] + [fmt_pct(at_shift[r["n"]].get(tm, math.nan), 1) for tm in pts]
+               for r in runs]
     conv_rows = [[f"{c['T']:g}"] + [f"{z:.3f}" for z in c["Z"]]
                  + [f"{c['d1']:+.3f}", f"{c['d2']:+.3f}", f"{c['ratio']:.2f}", f"{c['order']:.2f}"] for c in conv]
     lv = [f"a/{r['n']}" for r in runs[-3:]]
@@ -204,8 +205,8 @@ def run(ctx):
     main40 = ([r for r in runs if r["n"] == 40] or runs)[-1]
 
     def raw_at(r, tm):
-        Tm_r, e_r = _front_errors(r)[2], summary_err[r["n"]]
-        return fmt_pct(float(np.interp(tm, Tm_r, e_r)), 1) if tm in Tm_r else "n/a"
+        e_r = at_raw[r["n"]]
+        return fmt_pct(float(e_r[tm]), 1) if tm in e_r else "n/a"
     check_md = "\n".join(f"* {'pass' if v else '**fail**'}: {k}" for k, v in checks)
     md = f"""Martin & Moyce (1952) column, `scenes/dambreak.toml`: a = 0.1 m wide, 2a high, in a
 1.0 x 0.3 m tank, automatic step (cfl 0.1, dt_max 2.5e-4 s), {DB_RANKS} ranks.  Front
