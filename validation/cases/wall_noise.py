@@ -24,17 +24,22 @@ def moving_mean(t, p, width=MEAN_S):
 
 
 def noise(t, p):
-    """(noise RMS, mean level, peak, samples, single-step spikes) over the window, the
-    pressures in rho g H."""
+    """Over the window, the pressures in rho g H: the noise RMS, the median |residual| (the
+    noise between bursts), the share of the residual's square carried by the largest 1 % of
+    the samples (the bursts' share), the mean level, the peak, the samples, the single-step
+    spikes and the mean step (ms)."""
     rgh = RHO * G * H
     tau = t * math.sqrt(G / H)
     m = (tau > WINDOW[0]) & (tau < WINDOW[1])
     if m.sum() < 10:
-        return dict(rms=math.nan, mean=math.nan, peak=math.nan, samples=int(m.sum()), spikes=0,
-                    dt_ms=math.nan)
-    r = p - moving_mean(t, p)
-    return dict(rms=float(np.sqrt(np.mean(r[m] ** 2)) / rgh), mean=float(p[m].mean() / rgh),
-                peak=float(p[m].max() / rgh), samples=int(m.sum()),
+        return dict(rms=math.nan, median=math.nan, top1=math.nan, mean=math.nan, peak=math.nan,
+                    samples=int(m.sum()), spikes=0, dt_ms=math.nan)
+    r = (p - moving_mean(t, p))[m]
+    sq = np.sort(r * r)[::-1]
+    top = max(1, len(sq) // 100)
+    return dict(rms=float(np.sqrt(np.mean(r ** 2)) / rgh), median=float(np.median(np.abs(r)) / rgh),
+                top1=float(sq[:top].sum() / sq.sum()) if sq.sum() > 0 else 0.0,
+                mean=float(p[m].mean() / rgh), peak=float(p[m].max() / rgh), samples=int(m.sum()),
                 spikes=int(len(single_step_spikes(p[m]))),
                 dt_ms=float(np.mean(np.diff(t[m])) * 1e3))
 
@@ -73,7 +78,8 @@ def run(ctx):
     fig.savefig(path, dpi=110)
     plot.close(fig)
     rows = [[q["level"], q["l0"], q["status"], f"{q['impact']:.2f}", q["samples"], f"{q['dt_ms']:.3f}",
-             f"{q['rms']:.4f}", f"{q['mean']:.3f}", f"{q['peak']:.2f}", q["spikes"]] for q in res]
+             f"{q['rms']:.4f}", f"{q['median']:.4f}", f"{100 * q['top1']:.0f} %", f"{q['mean']:.3f}",
+             f"{q['peak']:.2f}", q["spikes"]] for q in res]
     ratio = coarse["rms"] / fine["rms"] if fine["rms"] > 0 else math.nan
     md = f"""`scenes/dambreak_wall.toml` (Lobovsky et al.'s column, H = 0.3 m, 0.6 m long, in a 1.61 m
 tank; viscous, the pocket air model), 2 ranks, to t sqrt(g/H) = {WINDOW[1] * 1.01:.2f}. The sensor
@@ -83,10 +89,13 @@ minus its centred {MEAN_S * 1e3:.0f} ms moving mean over {WINDOW[0]:g} < t sqrt(
 {NOISE_MAX} rho g H at H/30 and smaller at H/60{' (quick mode: smaller at the finer level only)' if ctx.quick else ''}.
 No measured record of this case is available in this environment, so the mean level is
 reported and not compared. A single-step spike is a sample more than 3 times both its
-neighbours.
+neighbours. The noise comes in bursts: the median |residual| is the noise between them, and
+the bursts' share is the part of the residual's square carried by the largest 1 % of the
+samples (docs/free_surface.md traces the bursts to their causes).
 
 {md_table(["level", "l0 (m)", "status", "impact at t sqrt(g/H)", "samples in the window", "mean dt (ms)",
-           "noise (rho g H)", "mean (rho g H)", "peak (rho g H)", "single-step spikes"], rows)}
+           "noise (rho g H)", "median abs residual (rho g H)", "bursts' share", "mean (rho g H)",
+           "peak (rho g H)", "single-step spikes"], rows)}
 
 The noise falls by {ratio:.2f}x from {coarse['level']} to {fine['level']}. Runs: """ + "; ".join(
         f"{q['level']} {status_line(r)}, {r['wall_s']:.0f} s" for q, r in zip(res, runs)) + f""".
@@ -97,5 +106,5 @@ The noise falls by {ratio:.2f}x from {coarse['level']} to {fine['level']}. Runs:
                 measured=", ".join(f"{q['level']} {q['rms']:.4f}" for q in res) + " rho g H",
                 passed=bool(ok), ranks=2, wall_s=total_wall(runs), figure=rel,
                 runs=[run_info(r) for r in runs], section=md,
-                numbers={q["level"]: {k: q[k] for k in ("l0", "status", "impact", "rms", "mean", "peak",
-                                                         "samples", "spikes")} for q in res})
+                numbers={q["level"]: {k: q[k] for k in ("l0", "status", "impact", "rms", "median", "top1", "mean",
+                                                         "peak", "samples", "spikes")} for q in res})
