@@ -7,11 +7,9 @@ import math
 import numpy as np
 import pytest
 
-RGH = 998.2 * 9.81 * 0.3
-
 
 def _record(a, burst=0.0):
-    from validation.cases.wall_noise import WINDOW
+    from validation.cases.wall_noise import RGH, WINDOW
     t = np.arange(0.0, 1.0, 1e-4)
     p = 0.9 * RGH + a * RGH * (-1.0) ** np.arange(len(t))
     mid = 0.5 * (WINDOW[0] + WINDOW[1]) * math.sqrt(0.3 / 9.81)

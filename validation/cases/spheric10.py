@@ -36,9 +36,9 @@ def run(ctx):
                               p_prev=float(s1[j - 1]) if j > 0 else math.nan,
                               p_next=float(s1[j + 1]) if j + 1 < len(s1) else math.nan))
     # issue 15's count: samples more than 3x both neighbours, and those above rho g h
-    spk = single_step_spikes(s1) if len(s1) > 2 else np.zeros(0, int)
+    spk = single_step_spikes(s1)
     rgh = 998.2 * G * h
-    spk_big = spk[np.abs(s1[spk]) > rgh] if len(spk) else spk
+    spk_big = spk[np.abs(s1[spk]) > rgh]
     # the step history from the progress lines of log.txt (every 5 s of wall time): with the
     # automatic step dt = cfl l0 / max|u| below dt_max, so it also gives max|u| when the
     # worker's own record is missing (a run killed before it wrote worker.npz)

@@ -13,6 +13,7 @@ RHO = 998.2             # water, kg/m^3 (the scene's phase)
 WINDOW = (3.0, 5.0)     # t sqrt(g/H): after the impact (at about 2.4)
 MEAN_S = 2e-3           # the moving mean the noise is measured against, s
 NOISE_MAX = 0.03        # rho g H, at H/30; and smaller at H/60
+RGH = RHO * G * H       # the pressure scale, Pa
 
 
 def moving_mean(t, p, width=MEAN_S):
@@ -28,7 +29,6 @@ def noise(t, p):
     noise between bursts), the share of the residual's square carried by the largest 1 % of
     the samples (the bursts' share), the mean level, the peak, the samples, the single-step
     spikes and the mean step (ms)."""
-    rgh = RHO * G * H
     tau = t * math.sqrt(G / H)
     m = (tau > WINDOW[0]) & (tau < WINDOW[1])
     if m.sum() < 10:
@@ -37,9 +37,10 @@ def noise(t, p):
     r = (p - moving_mean(t, p))[m]
     sq = np.sort(r * r)[::-1]
     top = max(1, len(sq) // 100)
-    return dict(rms=float(np.sqrt(np.mean(r ** 2)) / rgh), median=float(np.median(np.abs(r)) / rgh),
-                top1=float(sq[:top].sum() / sq.sum()) if sq.sum() > 0 else 0.0,
-                mean=float(p[m].mean() / rgh), peak=float(p[m].max() / rgh), samples=int(m.sum()),
+    total = sq.sum()
+    return dict(rms=float(np.sqrt(total / len(sq)) / RGH), median=float(np.median(np.abs(r)) / RGH),
+                top1=float(sq[:top].sum() / total) if total > 0 else 0.0,
+                mean=float(p[m].mean() / RGH), peak=float(p[m].max() / RGH), samples=int(m.sum()),
                 spikes=int(len(single_step_spikes(p[m]))),
                 dt_ms=float(np.mean(np.diff(t[m])) * 1e3))
 
@@ -55,9 +56,8 @@ def run(ctx):
         runs.append(r)
         t, cols = r["probes"] if r["probes"] else (np.zeros(0), {})
         p = cols.get("P_wall", np.zeros(0))
-        rgh = RHO * G * H
         tau = t * math.sqrt(G / H)
-        hit = np.flatnonzero(p > 0.1 * rgh)
+        hit = np.flatnonzero(p > 0.1 * RGH)
         n = noise(t, p)
         res.append(dict(level=name, l0=l0, status=r["status"], impact=float(tau[hit[0]]) if len(hit) else math.nan,
                         t=t, tau=tau, p=p, **n))
@@ -69,7 +69,7 @@ def run(ctx):
     fig, ax = plot.subplots(figsize=(10, 4.2))
     for q in res:
         if len(q["t"]):
-            ax.plot(q["tau"], q["p"] / (RHO * G * H), lw=0.6, label=f"{q['level']} (l0 = {q['l0']} m)")
+            ax.plot(q["tau"], q["p"] / RGH, lw=0.6, label=f"{q['level']} (l0 = {q['l0']} m)")
     ax.axvspan(*WINDOW, color="0.9", zorder=0, label="noise window")
     ax.set(xlabel="t sqrt(g/H)", ylabel="P_wall / (rho g H)",
            title="Dam break on the far wall (H = 0.3 m, 1.61 m tank): pressure 15 mm above the floor")
@@ -85,7 +85,7 @@ def run(ctx):
 tank; viscous, the pocket air model), 2 ranks, to t sqrt(g/H) = {WINDOW[1] * 1.01:.2f}. The sensor
 P_wall is on the far wall 15 mm above the floor, sampled every step. Noise: the RMS of P_wall
 minus its centred {MEAN_S * 1e3:.0f} ms moving mean over {WINDOW[0]:g} < t sqrt(g/H) < {WINDOW[1]:g}
-(after the impact), in rho g H = {RHO * G * H:.0f} Pa. Criterion: the noise at most
+(after the impact), in rho g H = {RGH:.0f} Pa. Criterion: the noise at most
 {NOISE_MAX} rho g H at H/30 and smaller at H/60{' (quick mode: smaller at the finer level only)' if ctx.quick else ''}.
 No measured record of this case is available in this environment, so the mean level is
 reported and not compared. A single-step spike is a sample more than 3 times both its
