@@ -105,7 +105,11 @@ def run(ctx):
     in_bounds = [r["status"] == "completed" and f is not None and lo_f <= f <= hi_f for _, r, f, _ in rolled]
     near = f_main is not None and abs(f_main / ad_f - 1) <= 0.05
     ring_ok = all(np.isfinite(fit[0]) and abs(fit[0] / pf_f - 1) < 0.05 for _, _, fit, _, _ in ringed)
-    ok = all(in_bounds) and (near or ctx.quick) and ring_ok
+    # the energy budget of the closed pocket: with viscous water its ringing can only decay,
+    # asked of the seed's spacing (the coarser ones are reported: docs/robustness.md)
+    l0_fine, _, fit_fine, _, _ = min(ringed, key=lambda e: float(e[0]))
+    decays = bool(np.isfinite(fit_fine[1]) and fit_fine[1] >= 0.0)
+    ok = all(in_bounds) and (near or ctx.quick) and ring_ok and (decays or ctx.quick)
     # figure: pressures of the finest rolling run, P_A1 of every run after the impact, the rings
     path, rel = ctx.fig("slosh_connected.png")
     p = plt()
@@ -180,6 +184,12 @@ fitted to P_A1), against the potential flow with gravity ({pf_f:.3f} Hz, criteri
 {md_table(["l0 (m)", "run", "wall s", "f (Hz)", "vs potential flow", "damping (1/s)", "mean (Pa)",
            "fit residual (Pa)"], ring_rows)}
 
+A closed pocket sprung against viscous water can only lose energy, so its ringing must not
+grow. Criterion: a damping of at least 0 at the finest spacing (the seed's, l0 = {l0_fine} m):
+{fmt(fit_fine[1], ".3f")} /s, {'pass' if decays else 'FAIL'}. At the coarser spacings the damping is
+reported, not asked; docs/robustness.md ("A pocket released at rest rings up") has why it
+is negative at l0 = 0.01 m.
+
 At rest without an offset (`--set motion.type=none`, to t = {rest_end} s, 2 ranks): {status_line(rr)};
 max\\|u\\| {fmt(u_rest)} m/s = {fmt(u_rest / math.sqrt(G * d))} sqrt(g d); max \\|P_A1\\| {fmt(p_pocket)} Pa
 (criteria as tests/test_two_phase.py: max\\|u\\| < 1e-2 sqrt(g d), \\|p_pocket\\| < 1 % of rho_w g d =
@@ -196,7 +206,7 @@ Snapshots at the seed's times (phases; the nearest fields written every 0.05 s; 
                          for l0, r, f, _ in rolled)
     measured += "; pocket at rest " + ", ".join(f"{fit[0]:.3f} Hz" for _, _, fit, _, _ in ringed)
     return dict(criterion=f"f(P_A1, t > 3.1 s) in {lo_f:.2f}-{hi_f:.2f} Hz, within 5 % of {ad_f:.2f} Hz at l0 = "
-                          f"0.005; pocket ring within 5 % of potential flow",
+                          f"0.005; pocket ring within 5 % of potential flow, and decaying at l0 = 0.005",
                 measured=measured, passed=bool(ok), ranks=2,
                 wall_s=sum(r["wall_s"] for _, r, _, _ in rolled) + rr["wall_s"]
                 + sum(q["wall_s"] for _, q, _, _, _ in ringed),
@@ -207,5 +217,7 @@ Snapshots at the seed's times (phases; the nearest fields written every 0.05 s; 
                                          ring_f={l0: fit[0] for l0, _, fit, _, _ in ringed},
                                          ring_wall_s={l0: q["wall_s"] for l0, q, _, _, _ in ringed},
                                          f_adopted=ad_f, f_potential=pf_f,
+                                         ring_damping={l0: fit[1] for l0, _, fit, _, _ in ringed},
+                                         ring_decays=decays,
                                          rest_umax=u_rest, rest_pocket_max=p_pocket, rest_ok=rest_ok))
 
