@@ -172,6 +172,14 @@ class Stepper:
                 self.timers.lap("pockets_sum")
         return grid
 
+    def _pockets_window(self, xt, lo, h, nx, ny):
+        """The water of the owned fluid at ``xt`` on a finer window grid (the closing check of
+        a new pocket), summed over the ranks (collective: every rank asks for the same window)."""
+        grid = self.models.pockets.deposit_window(xt, lo, h, nx, ny)
+        if self.comm.size > 1:
+            allsum_inplace(self.comm, grid)
+        return grid
+
     def _pockets_start(self, t0, fresh=True):
         """The pockets of the starting particles (collective).  A fresh start's fluid still
         holds its generated tank-frame positions in ``xt``."""
@@ -425,7 +433,8 @@ class Stepper:
             # the predicted positions less the free fall dt^2 g of the prediction (the walls
             # were offset by it too): a fluid at rest measures the volume it has
             xt = s.to_tank(self.ps["x"][s.F] - s.dt * s.dt * self.g)
-            s.pocket_events = m.pockets.update(self._pockets_grid(xt), s.tn1)
+            s.pocket_events = m.pockets.update(
+                self._pockets_grid(xt), s.tn1, fine=lambda *win: self._pockets_window(xt, *win))
             T.lap("pockets")
         if any(mod is not None and mod.needs_divergence and np.any(sel)
                for mod, sel in ((m.source, ~s.comp_F), (m.gas, s.comp_F))):

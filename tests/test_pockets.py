@@ -12,6 +12,10 @@
 * A short run: every step, the pocket's pressure is the gas law of its measured volume, the
   probe in the pocket reads it, and the volume moves continuously; at rest the pocket rings
   near the potential-flow frequency of the geometry.
+* The closing: a film whose squares leave a sliver of 0.1 l0 closes the void on the grid
+  (cells 90 % full) but not on the closing check's finer grid, so it stays atmosphere until
+  the sliver shuts; in the inverted cup the pocket forms within one step of the water's
+  squares closing the way out (resolved at l0/64, finer than the model's check).
 * Checkpoint and restart carry the pockets bit for bit; 2 ranks build the same grid and the
   same pockets as 1 (MPI).
 """
@@ -449,6 +453,10 @@ def test_pockets_rank_independence(comm):
         allx = gather_all_arrays(comm, {"x": xt})["x"]
         ok = np.array_equal(mine, pk.deposit(allx))
         assert_all(comm, ok, "the summed grid differs from the serial deposit")
+        # the closing check's finer window grid, summed the same way
+        win = ((0.1, 0.05), pk.h / P.REFINE, 200, 160)
+        ok = np.array_equal(st._pockets_window(xt, *win), pk.deposit_window(allx, *win))
+        assert_all(comm, ok, "the summed window grid differs from the serial deposit")
         same = True
         names = st.probe_names()
         hist = []
@@ -524,3 +532,103 @@ def test_a_porous_film_does_not_seal_a_pocket():
     assert P_["p"] == pytest.approx(pk.p_atm, rel=1e-12)
     # its 160 cells and the uncovered 5 % of the film above it (the band goes to the first void)
     assert P_["V"] == pytest.approx((160 + 0.05 * 40) * pk.h ** 2, rel=1e-6)
+
+
+def _film(gap):
+    """Water to y = 0.10 m in the box, a void 2 l0 tall above it, then a film one particle
+    thick (centres at y = 0.125 m) whose two halves leave a sliver ``gap`` (m) at x = 0.1 m;
+    above it the atmosphere.  Fluid positions (n, 2)."""
+    c = (np.arange(20) + 0.5) * L0
+    X, Y = np.meshgrid(c, c[:10])
+    bulk = np.stack([X.ravel(), Y.ravel()], axis=1)
+    fx = c + np.where(c < 0.1, -0.5, 0.5) * gap
+    film = np.stack([fx, np.full(20, 0.125)], axis=1)
+    return np.concatenate([bulk, film])
+
+
+def test_a_void_closes_when_the_water_squares_meet():
+    """A film that the grid's half-full cells close (the sliver of 0.1 l0 leaves its cells 90 %
+    full: above SEAL_FRACTION too) but whose squares do not meet: the closing check's finer
+    grid (l0/32) still joins the void to the atmosphere, so it is no pocket; without the
+    check the grid alone would have made it one.  When the sliver shuts, the void is a
+    pocket at p_atm, cut off from the atmosphere."""
+    pk = _model()
+    pk.start(pk.deposit(_film(0.0)[:200]).copy(), 0.0)   # no film yet: the void is atmosphere
+    assert not pk.pockets
+    x = _film(0.1 * L0)
+    w = pk.deposit(x).copy()
+    assert np.allclose(w[24, 19:21] / P.FULL, 0.9, atol=1e-3)   # the sliver's two cells
+    fine = lambda *win: pk.deposit_window(x, *win)
+    snap = pk.snapshot()
+    assert pk.update(w, 0.001, fine=fine) == [] and not pk.pockets
+    assert np.all(pk.owner[20:24, :] == P.OPEN)
+    pk.restore(snap)
+    ev = pk.update(w, 0.001)                         # the grid alone closes it
+    assert [e["event"] for e in ev] == ["formed"]
+    pk.restore(snap)
+    pk.update(w, 0.001, fine=fine)
+    x = _film(0.0)
+    ev = pk.update(pk.deposit(x).copy(), 0.002, fine=lambda *win: pk.deposit_window(x, *win))
+    assert [(e["event"], e["detail"]) for e in ev] == [("formed", "cut off from the atmosphere")]
+    (P_,) = pk.pockets.values()
+    assert P_["p"] == pytest.approx(pk.p_atm, rel=1e-12)
+    assert P_["V"] == pytest.approx(2 * L0 * 0.2, rel=1e-6)   # the 2 l0 x 0.2 m void
+
+
+def _cup_way_out_closed(x, l0):
+    """Whether the union of the water particles' squares (side l0), resolved at l0/64,
+    separates the cup's air (0.40, 0.39) from the open column's (0.20, 0.39) in
+    scenes/cup_filling.toml (the model's own outline of the water, finer than its check)."""
+    from scipy import ndimage
+    from cpmpar.polygon import points_in_polygon
+    sc = _cup_scene()
+    lo, hi, h = np.array([0.15, 0.20]), np.array([0.50, 0.40]), l0 / 64
+    nx, ny = int(round((hi[0] - lo[0]) / h)), int(round((hi[1] - lo[1]) / h))
+    g = np.zeros((ny, nx), np.int32)
+    P._deposit(np.ascontiguousarray(x), lo[0], lo[1], 1.0 / h, 64 * P.QUANT, nx, ny, g)
+    if not hasattr(_cup_way_out_closed, "inside"):
+        I, J = np.meshgrid(np.arange(nx), np.arange(ny), indexing="xy")
+        c = np.stack([lo[0] + (I.ravel() + 0.5) * h, lo[1] + (J.ravel() + 0.5) * h], axis=1)
+        _cup_way_out_closed.inside = points_in_polygon(c, sc.walls[0].polygon).reshape(ny, nx)
+    lab, _ = ndimage.label(_cup_way_out_closed.inside & (g < P.FULL // 2))
+    a = lab[int((0.39 - lo[1]) / h), int((0.40 - lo[0]) / h)]
+    b = lab[int((0.39 - lo[1]) / h), int((0.20 - lo[0]) / h)]
+    return a == 0 or a != b
+
+
+def _cup_scene():
+    return scene.load(os.path.join(SCENES, "cup_filling.toml"))
+
+
+def test_the_cup_pocket_forms_within_a_step_of_its_closing():
+    """scenes/cup_filling.toml, 1 rank: the cup's air becomes a pocket ("formed", cut off from
+    the atmosphere) within one step of the first step at which the water's squares close
+    its way out under the lip (at l0/64).  The grid alone (h = l0/2) closed it 14-15 steps
+    before that, at t = 0.199 s (docs/two_phase.md)."""
+    from mpi4py import MPI
+    from cpmpar.particles import FLUID
+    from cpmpar.stepper import Stepper
+    sc = _cup_scene()
+    st = Stepper(sc, MPI.COMM_SELF)
+    try:
+        st.pop_pocket_events()
+        t, dt = 0.0, sc.time.dt
+        k_formed = k_closed = None
+        for k in range(1, 261):
+            st.step(t, dt)
+            t += dt
+            ev = [e for e in st.pop_pocket_events() if e["event"] == "formed"]
+            if ev and k_formed is None:
+                k_formed = k
+            if k >= 180 and k_closed is None:
+                n = st.ps.n_own
+                if _cup_way_out_closed(st.ps["x"][:n][st.ps["kind"][:n] == FLUID], sc.l0):
+                    k_closed = k
+            if k_formed is not None and k_closed is not None:
+                break
+    finally:
+        st.destroy()
+    report(f"cup: the pocket formed at step {k_formed}, the water's squares closed its way out "
+           f"at step {k_closed} (dt = {dt:g} s)")
+    assert k_formed is not None and k_closed is not None, (k_formed, k_closed)
+    assert abs(k_formed - k_closed) <= 1, (k_formed, k_closed)

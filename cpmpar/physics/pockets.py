@@ -37,7 +37,15 @@ cell, do not close a pocket (disordered bulk water after the connected tank's im
 14-18 % of its cells below 0.75, far from a connected path, and 38-44 % below 0.9).  With
 6 l0^2, a 2 x 2 block and no seal, the connected tank's spray at the top of its left tank
 made pockets of 6-9 l0^2 that lived a few ms and swung by -12 to +30 kPa, and the plunging
-dam break's spray made dozens that collapsed its time step.  Once formed, a pocket vents
+dam break's spray made dozens that collapsed its time step.  A new pocket must be
+closed at a finer resolution too: the grid's half-full threshold rounds the water's
+outline by up to half a cell (l0/4), so at h = l0/2 alone a void closes several steps before
+the water's squares meet (14-15 steps early in scenes/cup_filling.toml).  Each candidate is
+checked on a finer grid, ``REFINE`` x ``REFINE`` cells per cell (h_f = l0/32; fewer, down
+to 2, where the window would exceed ``FINE_CELLS``), over the box of its cells and the
+atmosphere's (and ``MARGIN`` cells beyond), with the same deposit and threshold: while a fine void joins it to the
+atmosphere's cells, it is atmosphere.  The fine grid rounds the outline by at most l0/64, less than one step's advance
+of the water in the shipped scenes.  Once formed, a pocket vents
 only when its void (at 1/2) reaches the atmosphere, and lives on down to ``KEEP_AREA``
 l0^2 (4 l0^2); below that it has collapsed and its gas is dropped.  Each pocket holds a gas
 mass m (kg per m of width) of one phase (gamma, and rho_a, its density at p_atm), and
@@ -91,6 +99,9 @@ SEAL_FRACTION = 0.75  # a new pocket is sealed off the atmosphere by cells at le
 FORM_AREA = 10.0      # smallest new pocket, l0^2
 KEEP_AREA = 4.0       # a tracked pocket smaller than this has collapsed, l0^2
 CORE = 3              # a new pocket holds a CORE x CORE block of its cells (1.5 l0 across)
+REFINE = 16           # fine cells per cell edge in a new pocket's closing check (h_f = l0/32)
+FINE_CELLS = 1 << 22  # most fine cells in one check's window (REFINE halves until it fits)
+MARGIN = 2            # cells beyond those boxes in the window (a fine void dips into water cells)
 SAMPLE = (0.5, 1.0, 1.5)   # l0 along a surface row's outward normal
 REACH = 1.5           # l0: else the nearest pocket or atmosphere cell within this
 
@@ -595,6 +606,7 @@ class AirPockets:
         self.ny = int(math.ceil((hi[1] - lo[1]) / h - 1e-9))
         I, J = np.meshgrid(np.arange(self.nx), np.arange(self.ny), indexing="xy")
         centres = np.stack([lo[0] + (I.ravel() + 0.5) * h, lo[1] + (J.ravel() + 0.5) * h], axis=1)
+        self.polygon = sc.walls[0].polygon
         self.inside = np.ascontiguousarray(
             points_in_polygon(centres, sc.walls[0].polygon).reshape(self.ny, self.nx), np.bool_)
         self.width_q = int(round(l0 / h * QUANT))
@@ -634,6 +646,7 @@ class AirPockets:
                       np.zeros(self.ny + 2, np.int64))
         self._first = np.zeros((1, 2), np.int64)
         self._lab = None
+        self._fine_cache = None    # (box, fine tank cells) of the last closing check
         self.events = []           # the events of the last update
         self.t = None
         self.n_voids = 0
@@ -689,6 +702,75 @@ class AirPockets:
         if len(xt):
             _deposit(xt, float(self.lo[0]), float(self.lo[1]), 1.0 / self.h, self.width_q,
                      self.nx, self.ny, out)
+        return out
+
+    def deposit_window(self, xt, lo, h, nx, ny):
+        """Water of the particles at ``xt`` on a window grid (origin ``lo``, spacing ``h``,
+        (ny, nx) cells), int32 quanta^2 with QUANT quanta per cell edge (as :meth:`deposit`)."""
+        out = np.zeros((ny, nx), np.int32)
+        xt = np.ascontiguousarray(xt, float)
+        if len(xt):
+            _deposit(xt, float(lo[0]), float(lo[1]), 1.0 / h, int(round(self.l0 / h * QUANT)),
+                     nx, ny, out)
+        return out
+
+    def _open_at_fine(self, cand, opens, fine):
+        """Of the candidate new pockets ``cand``, those that a void of the fine grid joins to
+        the atmosphere's cells (see the module docstring).  ``fine(lo, h, nx, ny)`` returns the
+        water of every rank's particles on that window (:meth:`deposit_window`, summed over
+        the ranks: the same on every rank)."""
+        if len(cand) == 0 or not opens or fine is None:
+            return np.zeros(0, np.int64)
+        comp = self.comp_grid()
+        atm = np.isin(comp, np.array(sorted(opens), np.int32))
+        out = []
+        for j in cand:
+            jj, ii = np.nonzero((comp == j) | atm)
+            j0, j1 = max(int(jj.min()) - MARGIN, 0), min(int(jj.max()) + 1 + MARGIN, self.ny)
+            i0, i1 = max(int(ii.min()) - MARGIN, 0), min(int(ii.max()) + 1 + MARGIN, self.nx)
+            R = REFINE
+            while R > 2 and (j1 - j0) * (i1 - i0) * R * R > FINE_CELLS:
+                R //= 2
+            h = self.h / R
+            lo = (float(self.lo[0]) + i0 * self.h, float(self.lo[1]) + j0 * self.h)
+            water = fine(lo, h, (i1 - i0) * R, (j1 - j0) * R)
+            void = self._fine_inside(j0, j1, i0, i1, R) & (water < int(VOID_FRACTION * FULL))
+            lab, n = _label(np.ascontiguousarray(void))
+            # the fine labels in the candidate's cells and in the atmosphere's
+            blocks = lab.reshape(j1 - j0, R, i1 - i0, R).transpose(0, 2, 1, 3)
+            mine = np.zeros(n + 1, np.bool_)
+            mine[blocks[comp[j0:j1, i0:i1] == j].ravel()] = True
+            theirs = np.zeros(n + 1, np.bool_)
+            theirs[blocks[atm[j0:j1, i0:i1]].ravel()] = True
+            if np.any((mine & theirs)[1:]):
+                out.append(int(j))
+        return np.array(out, np.int64)
+
+    def _fine_inside(self, j0, j1, i0, i1, R):
+        """Tank cells of the fine grid (R x R per cell) over cells [j0:j1, i0:i1]: a fine
+        cell inherits its cell's flag, except in the cells next to a change of it (where
+        the polygon may cut the cell), whose fine centres are tested."""
+        from ..polygon import points_in_polygon
+        key = (j0, j1, i0, i1, R)
+        if self._fine_cache is not None and self._fine_cache[0] == key:
+            return self._fine_cache[1]   # a candidate is checked on the same box step after step
+        ins = self.inside[j0:j1, i0:i1]
+        out = np.repeat(np.repeat(ins, R, axis=0), R, axis=1)
+        pad = np.pad(self.inside, 1, mode="edge")[j0:j1 + 2, i0:i1 + 2]
+        edge = np.zeros_like(ins)
+        for dj in (0, 1, 2):
+            for di in (0, 1, 2):
+                edge |= pad[dj:dj + j1 - j0, di:di + i1 - i0] != ins
+        cj, ci = np.nonzero(edge)
+        if len(cj):
+            f = (np.arange(R) + 0.5) / R
+            px = (self.lo[0] + (i0 + ci[:, None, None] + f[None, None, :]) * self.h)
+            py = (self.lo[1] + (j0 + cj[:, None, None] + f[None, :, None]) * self.h)
+            pts = np.stack(np.broadcast_arrays(px, py), axis=-1).reshape(-1, 2)
+            flag = points_in_polygon(pts, self.polygon).reshape(len(cj), R, R)
+            blocks = out.reshape(j1 - j0, R, i1 - i0, R).transpose(0, 2, 1, 3)
+            blocks[cj, ci] = flag
+        self._fine_cache = (key, out)
         return out
 
     def _components(self, water, prev=None, M=2):
@@ -757,8 +839,10 @@ class AirPockets:
         self.n_voids = n
         return self.events
 
-    def update(self, water, t):
+    def update(self, water, t, fine=None):
         """Track the pockets to the grid ``water`` of time ``t`` (see the module docstring).
+        ``fine(lo, h, nx, ny)``: the water on a finer window grid, for the closing check of
+        new pockets (:meth:`_open_at_fine`; None: no check, the grid alone decides).
         Returns the events of this update."""
         self.events = []
         M = max(self.next_id + 2, 2)
@@ -786,6 +870,10 @@ class AirPockets:
         # through cells of water fraction below SEAL_FRACTION (spray, porous films)
         porous = self._porous(water, np.flatnonzero(is_pocket & ~inherits), opens)
         is_pocket[porous] = False
+        # ... and closed at the finer resolution (the grid rounds the outline by l0/4)
+        ajar = self._open_at_fine(np.flatnonzero(is_pocket & ~inherits), opens, fine)
+        is_pocket[ajar] = False
+        porous = np.concatenate([porous, ajar])
         # weights w[P][j]: the part of j's volume that was pocket P
         share = {}
         for j, o, c in zip(js[pk], os_[pk], cnt[pk]):
