@@ -46,6 +46,10 @@ from .physics.wall_ghosts import WallGhosts
 from .step_state import StepState
 
 HALO_FIELDS = ("gid", "x", "u", "rho", "phase", "kind", "comp", "row")
+# the decomposition's weight of a wall or dummy particle against a fluid particle's 1: the
+# fluid rows carry the stencils, the PPE rows and the solve; 0.15-0.25 gave the fastest 2-rank
+# dam break at 1e5 (docs/performance.md, (k))
+BOUNDARY_WORK = 0.2
 MAX_EXTRAPOLATION = 2.0   # sum |weights| beyond which a mirror point is outside the fluid
 MAX_PHASE_EXTRAPOLATION = 6.0   # largest one-sided phase fit kept at an interface (walls)
 POSITION_RTOL = 1e-4   # relative tolerance of the position correction's solve (a small shift)
@@ -131,7 +135,7 @@ class Stepper:
                 v, _ = fr.kinematics(arrays["x"])
                 arrays["u"][bnd] = v[bnd]
             share = slice(comm.rank, None, comm.size)   # disjoint shares for the cut search
-            self.decomp.build(arrays["x"][share])
+            self.decomp.build(arrays["x"][share], weight=self._work(arrays["kind"][share]))
             keep = self.decomp.owner(arrays["x"]) == comm.rank
             arrays = {k: a[keep] for k, a in arrays.items()}
             self.ps.set_owned(arrays)
@@ -140,7 +144,7 @@ class Stepper:
             if decomposition_state is not None and int(decomposition_state["nranks"]) == comm.size:
                 self.decomp.set_state(decomposition_state)
             else:
-                self.decomp.build(self.ps["x"])
+                self.decomp.build(self.ps["x"], weight=self._work(self.ps["kind"]))
             self.exchange.migrate(self.ps, self.decomp)
         self._order()
         mirror = self.ps["mt"][self.ps["kind"] != FLUID] - self.ps["xt"][self.ps["kind"] != FLUID]
@@ -324,14 +328,21 @@ class Stepper:
     def _halo_update(self, fields):
         self.exchange.update(self.ps, self._plan, fields)
 
+    @staticmethod
+    def _work(kind):
+        """The decomposition's weight of each particle: 1 for a fluid particle (a row of
+        every phase of the step), BOUNDARY_WORK for a wall or dummy particle."""
+        return np.where(kind == FLUID, 1.0, BOUNDARY_WORK)
+
     def _migrate(self, s):
         """Particles to their owners; rebalance past the imbalance threshold; gid order."""
         ps, comm = self.ps, self.comm
         ps.drop_halo()
         if comm.size > 1:
             self.exchange.migrate(ps, self.decomp)
-            if self.decomp.imbalance(ps.n_own) > self.decomp.threshold:
-                self.decomp.build(ps["x"][: ps.n_own])
+            w = self._work(ps["kind"][: ps.n_own])
+            if self.decomp.imbalance(w.sum()) > self.decomp.threshold:
+                self.decomp.build(ps["x"][: ps.n_own], weight=w)
                 self.exchange.migrate(ps, self.decomp)
                 self.stats["rebalances"] += 1
             self._order()

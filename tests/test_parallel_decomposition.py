@@ -292,3 +292,38 @@ def test_build_with_empty_ranks_and_lattice(comm):
         assert_all(comm, imb <= 0.1, msgs[-1])
     if me == 0:
         report(*msgs)
+
+
+@pytest.mark.mpi(min_size=2)
+@pytest.mark.uneven
+def test_stepper_balances_the_fluid_rows(comm):
+    """The stepper weighs a wall or dummy particle at BOUNDARY_WORK (0.2) of a fluid
+    particle's work in the cuts.  On the dam break at l0 = 2 mm (the column at one end of a
+    long tank, so the floor's boundary particles lie mostly on the far ranks) the cuts at
+    equal counts leave the owned fluid particles 36 % (2 ranks) and 50 % (3 ranks) apart;
+    the stepper's are within 10 %, at most a third of that, and the weighted work is
+    balanced to the lattice's granularity (a column of 100 particles: within 3 %)."""
+    import os
+    from conftest import SCENES
+    from cpmpar import geometry, scene
+    from cpmpar.parallel.decomposition import Decomposition
+    from cpmpar.particles import FLUID
+    from cpmpar.stepper import BOUNDARY_WORK, Stepper
+    sc = scene.load(os.path.join(SCENES, "dambreak.toml"), overrides=["scene.spacing=0.002"])
+    st = Stepper(sc, comm)
+    try:
+        kind = st.ps["kind"][: st.ps.n_own]
+        nf = comm.allgather(int(np.sum(kind == FLUID)))
+        work = comm.allgather(float(np.sum(np.where(kind == FLUID, 1.0, BOUNDARY_WORK))))
+    finally:
+        st.destroy()
+    a = geometry.generate(sc)
+    share = slice(comm.rank, None, comm.size)
+    dec = Decomposition(comm, 2)
+    dec.build(a["x"][share])
+    nf1 = comm.allgather(int(np.sum((dec.owner(a["x"]) == comm.rank) & (a["kind"] == FLUID))))
+    imb = lambda v: max(v) / np.mean(v) - 1.0
+    report(f"dam break, {comm.size} ranks: fluid per rank {nf} (imbalance {imb(nf):.3f}; "
+           f"{nf1}, {imb(nf1):.3f}, at equal counts), work imbalance {imb(work):.4f}")
+    assert_all(comm, imb(nf) < 0.10 and imb(nf) <= imb(nf1) / 3 and imb(work) < 0.03,
+               f"fluid {nf} (equal counts {nf1}), work {work}")

@@ -191,8 +191,9 @@ class Decomposition:
         return self._neigh_cache[key]
 
     def imbalance(self, n_own):
-        """max(n)/mean(n) - 1 over ranks (collective); 0 when there are no particles."""
-        counts = self.comm.allgather(int(n_own))
+        """max(n)/mean(n) - 1 over ranks of the owned count or weight ``n_own`` (collective);
+        0 when there are none."""
+        counts = self.comm.allgather(float(n_own))
         mean = sum(counts) / len(counts)
         return 0.0 if mean == 0 else max(counts) / mean - 1.0
 
