@@ -28,6 +28,23 @@ No MPI, no files.
 from collections import defaultdict
 
 import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _kinetic_change(m, u0, u1, rows, use_rows):
+    """sum_i m_i (|u1_i|^2 - |u0_i|^2) / 2 over all i, or over the i where rows[i]; one pass
+    (numpy's row sums over a short axis cost several times more at 1e5 rows)."""
+    tot = 0.0
+    d = u0.shape[1]
+    for i in range(u0.shape[0]):
+        if use_rows and not rows[i]:
+            continue
+        e = 0.0
+        for k in range(d):
+            e += u1[i, k] * u1[i, k] - u0[i, k] * u0[i, k]
+        tot += 0.5 * m[i] * e
+    return tot
 
 
 class EnergyLedger:
@@ -43,8 +60,12 @@ class EnergyLedger:
         self.m = m
 
     def kinetic(self, name, u0, u1, rows=None):
-        de = 0.5 * self.m * (np.sum(u1 * u1, axis=1) - np.sum(u0 * u0, axis=1))
-        self.sums[name] += float(de.sum() if rows is None else de[rows].sum())
+        """Book sum_i m_i (|u1_i|^2 - |u0_i|^2) / 2 (over the rows where ``rows``, a bool mask)."""
+        use = rows is not None
+        self.sums[name] += float(_kinetic_change(
+            np.ascontiguousarray(np.broadcast_to(self.m, (len(u0),)), np.float64),
+            np.ascontiguousarray(u0, np.float64), np.ascontiguousarray(u1, np.float64),
+            np.ascontiguousarray(rows, np.bool_) if use else np.ones(1, np.bool_), use))
 
     def potential(self, name, x0, x1):
         self.sums[name] += float(-np.sum(self.m * ((x1 - x0) @ self.g)))

@@ -127,9 +127,14 @@ def _query(x, order, start, lo, h, dims, q, r2, self_idx, key, sort_rows, active
 
 
 @njit(cache=True)
-def _query_2d(x, order, start, lo, h, dims, q, r2, self_idx, key, sort_rows, active, use_active):
-    """:func:`_query` in 2D with the cell loops written out, in one pass (a buffer that
-    doubles when full instead of a counting pass): the same rows, in the same order."""
+def _query_2d(xs, order, start, lo, h, dims, q, r2, self_idx, key, sort_rows, acts, use_active):
+    """:func:`_query` in 2D, in one pass (a buffer that doubles when full instead of a
+    counting pass): the same rows, in the same order.
+
+    ``xs`` and ``acts`` are the positions and the active mask in cell order (``x[order]``,
+    ``active[order]``), so that a row of cells is one contiguous range read in sequence.  Every
+    candidate is written to the buffer and the end advances only on a hit: no branch on the
+    distance, which a cell list of side r_e takes in about a third of the candidates."""
     m = q.shape[0]
     rings = int(np.ceil(np.sqrt(r2) / h - 1e-12))
     rings = max(rings, 1)
@@ -146,30 +151,29 @@ def _query_2d(x, order, start, lo, h, dims, q, r2, self_idx, key, sort_rows, act
         cy = int(np.floor((qy - lo[1]) / h))
         b = pos
         si = self_idx[i]
+        x0 = max(cx - rings, 0)
+        x1 = min(cx + rings, nx - 1)
         for oy in range(-rings, rings + 1):
             ky = cy + oy
-            if ky < 0 or ky >= ny:
+            if ky < 0 or ky >= ny or x0 > x1:
                 continue
-            for ox in range(-rings, rings + 1):
-                kx = cx + ox
-                if kx < 0 or kx >= nx:
-                    continue
-                c = kx + ky * nx
-                for s in range(start[c], start[c + 1]):
-                    j = order[s]
-                    if j == si or (use_active and not active[j]):
-                        continue
-                    t0 = x[j, 0] - qx
-                    t1 = x[j, 1] - qy
-                    dd = t0 * t0 + t1 * t1
-                    if dd < r2:
-                        if pos == cap:
-                            cap *= 2
-                            nb_ = np.empty(cap, np.int64)
-                            nb_[:pos] = buf[:pos]
-                            buf = nb_
-                        buf[pos] = j
-                        pos += 1
+            s0 = start[x0 + ky * nx]
+            s1 = start[x1 + ky * nx + 1]
+            if pos + (s1 - s0) > cap:
+                while pos + (s1 - s0) > cap:
+                    cap *= 2
+                nb_ = np.empty(cap, np.int64)
+                nb_[:pos] = buf[:pos]
+                buf = nb_
+            for s in range(s0, s1):
+                j = order[s]
+                t0 = xs[s, 0] - qx
+                t1 = xs[s, 1] - qy
+                hit = (t0 * t0 + t1 * t1 < r2) & (j != si)
+                if use_active:
+                    hit = hit & acts[s]
+                buf[pos] = j
+                pos += hit
         if sort_rows:
             _sort_by_key(buf, b, pos, key)
         indptr[i + 1] = pos
@@ -206,6 +210,7 @@ class CellGrid:
         self.h = h
         self.dims = (np.floor(ext / h) + 1).astype(np.int64)
         self.order, self.start = _bin(x, lo, h, self.dims)
+        self._xs = x[self.order] if d == 2 else None   # cell order, for _query_2d
 
     def query(self, q, radius=None, self_idx=None, key=None, active=None):
         """Neighbours of query points ``q`` (M, dim) strictly within ``radius``.
@@ -221,11 +226,14 @@ class CellGrid:
         sort_rows = key is not None
         if key is None:
             key = np.zeros(1, np.int64)
-        kernel = _query_2d if self.x.shape[1] == 2 else _query
-        return kernel(self.x, self.order, self.start, self.lo, self.h, self.dims, q,
-                      r * r, np.ascontiguousarray(self_idx, dtype=np.int64),
-                      np.ascontiguousarray(key, dtype=np.int64), sort_rows,
-                      np.ones(1, np.bool_) if active is None else np.ascontiguousarray(active, np.bool_),
+        act = np.ones(1, np.bool_) if active is None else np.ascontiguousarray(active, np.bool_)
+        two_d = self.x.shape[1] == 2
+        if two_d and active is not None:
+            act = act[self.order]
+        kernel = _query_2d if two_d else _query
+        return kernel(self._xs if two_d else self.x, self.order, self.start, self.lo, self.h,
+                      self.dims, q, r * r, np.ascontiguousarray(self_idx, dtype=np.int64),
+                      np.ascontiguousarray(key, dtype=np.int64), sort_rows, act,
                       active is not None)
 
 

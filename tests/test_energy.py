@@ -58,3 +58,26 @@ def test_gas_energy_is_the_compression_work(gamma):
         work, _ = quad(lambda v: -(air.p0 * (V0 / v) ** gamma - p_atm), V0, V, epsabs=0, epsrel=1e-12)
         assert b["air"]["gas"] == pytest.approx(work, rel=1e-9), (gamma, ratio)
         assert math.isclose(b["air"]["kinetic"], 0.0) and b["air"]["potential"] == 0.0
+
+
+@pytest.mark.parametrize("case, end", [("dambreak.toml", 0.2), ("slosh_connected.toml", 0.04)])
+def test_the_ledger_closes_the_budget(tmp_path, case, end):
+    """The energy ledger books every sub-operation's change of the fluid's kinetic and
+    potential energy, so its entries sum to the change of the fluid's kinetic + potential
+    energy between the first and the last state, to round-off: the dam break (single phase,
+    200 steps at l0 = 0.02 m) and the rolled connected tank (water and air particles)."""
+    import json
+    from mpi4py import MPI
+    from cpmpar import env
+    from cpmpar.simulation import Simulation
+    env.petsc()
+    ov = [f"time.end={end!r}", "output.fields_every=0.0"]
+    if case == "dambreak.toml":
+        ov += ["scene.spacing=0.02", "time.dt=1e-3"]
+    sc = scene.load(os.path.join(SCENES, case), overrides=ov)
+    assert Simulation(sc, MPI.COMM_SELF, out_dir=str(tmp_path), quiet=True).run() == 0
+    e = json.load(open(tmp_path / "summary.json"))["energy"]
+    booked = sum(e["ledger"].values())
+    change = sum(e["final"]["all"][k] - e["initial"]["all"][k] for k in ("kinetic", "potential"))
+    assert abs(change) > 1e-5 * e["initial"]["all"]["total"]      # something happened
+    assert booked == pytest.approx(change, abs=1e-12 * e["initial"]["all"]["total"])

@@ -172,6 +172,7 @@ def test_2d_kernel_matches_generic_kernel_bitwise(keyed, radius_cells):
         args = (grid.x, grid.order, grid.start, grid.lo, grid.h, grid.dims, q,
                 (radius_cells * 0.03) ** 2, self_idx, key, keyed, act, use)
         ip0, ind0 = _query(*args)
-        ip1, ind1 = _query_2d(*args)
+        act2 = act[grid.order] if use else act     # the 2D kernel reads both in cell order
+        ip1, ind1 = _query_2d(grid.x[grid.order], *args[1:11], act2, use)
         assert np.array_equal(ip0, ip1) and np.array_equal(ind0, ind1)
         assert ip1[-1] > 16 * len(q)   # the one-pass buffer (16 per row at first) grew
