@@ -383,10 +383,8 @@ def _analyse(water, inside, half, p_row_first, p_r0, p_r1, p_code, M, band, rj, 
     table = np.zeros((n + 1, M), np.int64)
     for r in range(nr):
         k = lab[r]
-        j = rj[r]
-        w = 0
-        for i in range(r0[r], r1[r]):
-            w += water[j, i]
+        # the slice's sum vectorises (an element loop here took half of the analysis)
+        w = water[rj[r], r0[r]:r1[r]].sum()
         vol[k] += FULL * (r1[r] - r0[r]) - w
         cells[k] += r1[r] - r0[r]
     # the cells shared with the previous step's runs, row by row
