@@ -167,11 +167,21 @@ class Stepper:
         ranks (an exact integer sum: the same grid on every rank, on any rank count).  On more
         than one rank the sum is timed apart, as ``pockets_sum``: it is the first collective
         after the neighbour and free-surface phases, so it also waits for the slowest rank."""
-        grid = self.models.pockets.deposit(xt)
+        pk = self.models.pockets
+        grid = pk.deposit(xt)
         if self.comm.size > 1:
             if timed:
                 self.timers.lap("pockets")
-            allsum_inplace(self.comm, grid)
+            # only the box that holds every rank's deposit is summed (the rest is zero)
+            j0, j1, i0, i1 = pk.dirty_box()
+            lo = allreduce_array(self.comm, np.array([j0, i0], np.int64), op="min")
+            hi = allreduce_array(self.comm, np.array([j1, i1], np.int64), op="max")
+            box = (int(lo[0]), int(hi[0]), int(lo[1]), int(hi[1]))
+            if box[1] > box[0] and box[3] > box[2]:
+                block = np.ascontiguousarray(grid[box[0]:box[1], box[2]:box[3]])
+                allsum_inplace(self.comm, block)
+                grid[box[0]:box[1], box[2]:box[3]] = block
+                pk.include(box)
             if timed:
                 self.timers.lap("pockets_sum")
         return grid

@@ -437,7 +437,7 @@ def test_pockets_survive_checkpoint_and_restart(tmp_path):
 @pytest.mark.timeout(300)
 def test_pockets_rank_independence(comm):
     """On 2 ranks the summed grid equals the serial deposit of all the particles bit for
-    bit, every rank holds the same pockets after every step, and 30 steps (solver.rtol
+    bit (also after the water moved), every rank holds the same pockets after every step, and 30 steps (solver.rtol
     1e-12) give the serial run's pocket volumes and pressures."""
     from mpi4py import MPI
     from cpmpar.parallel.comm import gather_all_arrays
@@ -453,6 +453,13 @@ def test_pockets_rank_independence(comm):
         allx = gather_all_arrays(comm, {"x": xt})["x"]
         ok = np.array_equal(mine, pk.deposit(allx))
         assert_all(comm, ok, "the summed grid differs from the serial deposit")
+        # the water moved, and one rank lost half of its: only the box of the last deposit
+        # is zeroed and only the box of every rank's deposit is summed, and no trace is left
+        xt2 = xt + np.array([0.05, 0.02]) if comm.rank == 0 else xt[: len(xt) // 2]
+        mine2 = st._pockets_grid(xt2, timed=False).copy()
+        allx2 = gather_all_arrays(comm, {"x": xt2})["x"]
+        ok = np.array_equal(mine2, pk.deposit(allx2, out=pk.new_grid())) and mine2.any()
+        assert_all(comm, ok, "the summed grid of moved water differs from the serial deposit")
         # the closing check's finer window grid, summed the same way
         win = ((0.1, 0.05), pk.h / P.REFINE, 200, 160)
         ok = np.array_equal(st._pockets_window(xt, *win), pk.deposit_window(allx, *win))

@@ -114,6 +114,24 @@ _NB8 = np.array([[-1, 0], [1, 0], [0, -1], [0, 1], [-1, -1], [-1, 1], [1, -1], [
 # ---------------------------------------------------------------------------------------
 # kernels
 @njit(cache=True)
+def _finite_bounds(xt):
+    """(min, max) over the rows of ``xt`` (n, 2) with finite coordinates, and their count."""
+    lo = np.full(2, np.inf)
+    hi = np.full(2, -np.inf)
+    n = 0
+    for p in range(xt.shape[0]):
+        a = xt[p, 0]
+        b = xt[p, 1]
+        if np.isfinite(a) and np.isfinite(b):
+            lo[0] = min(lo[0], a)
+            lo[1] = min(lo[1], b)
+            hi[0] = max(hi[0], a)
+            hi[1] = max(hi[1], b)
+            n += 1
+    return lo, hi, n
+
+
+@njit(cache=True)
 def _deposit(xt, lo0, lo1, inv_h, width_q, nx, ny, out):
     """Add each particle's square (side width_q quanta, centred on it) to ``out``
     (ny, nx), int32 quanta^2."""
@@ -638,6 +656,7 @@ class AirPockets:
         # arrays are reused every step (a fresh large array each step costs page faults)
         self.runs = None
         self._water = np.zeros((self.ny, self.nx), np.int32)
+        self._dirty = (0, self.ny, 0, self.nx)   # the work grid's cells that may be nonzero
         self._band = np.zeros((self.ny, self.nx), np.bool_)
         cap = self.ny * (self.nx // 2 + 1)
         self._bufs = (np.empty(cap, np.int64), np.empty(cap, np.int64), np.empty(cap, np.int64),
@@ -692,15 +711,46 @@ class AirPockets:
     def deposit(self, xt, out=None):
         """Water of the particles at tank-frame positions ``xt`` (m, (n, 2)) on the grid, in
         quanta^2 (int32, (ny, nx)); summed into ``out`` when given, else into the model's
-        own work grid (zeroed first, and overwritten by the next call)."""
+        own work grid (zeroed first, and overwritten by the next call).  The work grid is
+        zeroed only in :meth:`dirty_box`, which then becomes the box of this deposit."""
+        xt = np.ascontiguousarray(xt, float)
         if out is None:
             out = self._water
-            out.fill(0)
-        xt = np.ascontiguousarray(xt, float)
+            j0, j1, i0, i1 = self._dirty
+            out[j0:j1, i0:i1] = 0
+            self._dirty = self.box_of(xt)
         if len(xt):
             _deposit(xt, float(self.lo[0]), float(self.lo[1]), 1.0 / self.h, self.width_q,
                      self.nx, self.ny, out)
         return out
+
+    def box_of(self, xt):
+        """The cells (j0, j1, i0, i1), as slices of the grid, that the deposit of the particles
+        at ``xt`` can reach: their bounding box widened by half a particle and a cell; an
+        empty box (ny, 0, nx, 0) without any finite position."""
+        lo, hi, n = _finite_bounds(np.ascontiguousarray(xt, float).reshape(-1, 2))
+        if n == 0:
+            return (self.ny, 0, self.nx, 0)
+        reach = self.width_q / (2.0 * QUANT) + 2.0
+        f0 = (lo - self.lo) / self.h - reach
+        f1 = (hi - self.lo) / self.h + reach
+        i0, j0 = (int(min(max(math.floor(v), 0), n)) for v, n in zip(f0, (self.nx, self.ny)))
+        i1, j1 = (int(min(max(math.ceil(v), 0), n)) for v, n in zip(f1, (self.nx, self.ny)))
+        return (j0, j1, i0, i1)
+
+    def dirty_box(self):
+        """The box (j0, j1, i0, i1) outside which the work grid is zero."""
+        return self._dirty
+
+    def include(self, box):
+        """Widen :meth:`dirty_box` to hold ``box`` (the cells a sum over the ranks wrote)."""
+        a, b = self._dirty, box
+        if b[1] <= b[0] or b[3] <= b[2]:
+            return
+        if a[1] <= a[0] or a[3] <= a[2]:
+            self._dirty = tuple(b)
+            return
+        self._dirty = (min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3]))
 
     def deposit_window(self, xt, lo, h, nx, ny):
         """Water of the particles at ``xt`` on a window grid (origin ``lo``, spacing ``h``,
