@@ -83,7 +83,9 @@ The voids are found, measured and remembered as runs of void cells along the gri
 the work beyond one pass over the grid grows with the number of runs, not of cells.
 
 No MPI, no files: the stepper deposits each rank's particles (:meth:`AirPockets.deposit`),
-sums the grids over the ranks, and hands every rank the same grid.
+sums the grids over the ranks (only the box that holds every rank's deposit, since the rest
+is zero: :meth:`AirPockets.dirty_box`, :meth:`AirPockets.include`), and hands every rank the
+same grid.
 """
 import math
 
