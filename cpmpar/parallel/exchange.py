@@ -73,6 +73,8 @@ class Exchange:
         counts = np.bincount(dest[leave], minlength=self.comm.size)
         rec = pack(ps.data, names, idx, self.dim)
         got, _ = _alltoallv_records(self.comm, rec, counts, record_dtype(names, self.dim))
+        if not leave.any() and len(got["gid"]) == 0:
+            return 0   # nothing moved: the owned arrays stay as they are (no copy)
         keep = ~leave
         arrays = {k: np.concatenate([ps[k][: ps.n_own][keep], got[k]]) for k in names}
         ps.set_owned(arrays)
