@@ -173,15 +173,15 @@ class Stepper:
             if timed:
                 self.timers.lap("pockets")
             # only the box that holds every rank's deposit is summed (the rest is zero)
+            # (one collective: the upper ends negated, so that a min gives both ends)
             j0, j1, i0, i1 = pk.dirty_box()
-            lo = allreduce_array(self.comm, np.array([j0, i0], np.int64), op="min")
-            hi = allreduce_array(self.comm, np.array([j1, i1], np.int64), op="max")
-            box = (int(lo[0]), int(hi[0]), int(lo[1]), int(hi[1]))
-            if box[1] > box[0] and box[3] > box[2]:
-                block = np.ascontiguousarray(grid[box[0]:box[1], box[2]:box[3]])
+            b = allreduce_array(self.comm, np.array([j0, -j1, i0, -i1], np.int64), op="min")
+            j0, j1, i0, i1 = int(b[0]), -int(b[1]), int(b[2]), -int(b[3])
+            if j1 > j0 and i1 > i0:
+                block = np.ascontiguousarray(grid[j0:j1, i0:i1])
                 allsum_inplace(self.comm, block)
-                grid[box[0]:box[1], box[2]:box[3]] = block
-                pk.include(box)
+                grid[j0:j1, i0:i1] = block
+                pk.include((j0, j1, i0, i1))
             if timed:
                 self.timers.lap("pockets_sum")
         return grid

@@ -437,8 +437,8 @@ def test_pockets_survive_checkpoint_and_restart(tmp_path):
 @pytest.mark.timeout(300)
 def test_pockets_rank_independence(comm):
     """On 2 ranks the summed grid equals the serial deposit of all the particles bit for
-    bit (also after the water moved), every rank holds the same pockets after every step, and 30 steps (solver.rtol
-    1e-12) give the serial run's pocket volumes and pressures."""
+    bit (also after the water moved), every rank holds the same pockets after every step,
+    and 30 steps (solver.rtol 1e-12) give the serial run's pocket volumes and pressures."""
     from mpi4py import MPI
     from cpmpar.parallel.comm import gather_all_arrays
     from cpmpar.particles import FLUID

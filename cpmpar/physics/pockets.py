@@ -736,8 +736,8 @@ class AirPockets:
         reach = self.width_q / (2.0 * QUANT) + 2.0
         f0 = (lo - self.lo) / self.h - reach
         f1 = (hi - self.lo) / self.h + reach
-        i0, j0 = (int(min(max(math.floor(v), 0), n)) for v, n in zip(f0, (self.nx, self.ny)))
-        i1, j1 = (int(min(max(math.ceil(v), 0), n)) for v, n in zip(f1, (self.nx, self.ny)))
+        i0, j0 = (int(min(max(math.floor(v), 0), m)) for v, m in zip(f0, (self.nx, self.ny)))
+        i1, j1 = (int(min(max(math.ceil(v), 0), m)) for v, m in zip(f1, (self.nx, self.ny)))
         return (j0, j1, i0, i1)
 
     def dirty_box(self):
@@ -745,14 +745,9 @@ class AirPockets:
         return self._dirty
 
     def include(self, box):
-        """Widen :meth:`dirty_box` to hold ``box`` (the cells a sum over the ranks wrote)."""
-        a, b = self._dirty, box
-        if b[1] <= b[0] or b[3] <= b[2]:
-            return
-        if a[1] <= a[0] or a[3] <= a[2]:
-            self._dirty = tuple(b)
-            return
-        self._dirty = (min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3]))
+        """Make ``box`` the :meth:`dirty_box`: the cells a sum over the ranks wrote, a box that
+        holds every rank's deposit, this rank's among them."""
+        self._dirty = tuple(box)
 
     def deposit_window(self, xt, lo, h, nx, ny):
         """Water of the particles at ``xt`` on a window grid (origin ``lo``, spacing ``h``,
