@@ -172,8 +172,8 @@ class Stepper:
         if self.comm.size > 1:
             if timed:
                 self.timers.lap("pockets")
-            # only the box that holds every rank's deposit is summed (the rest is zero)
-            # (one collective: the upper ends negated, so that a min gives both ends)
+            # only the box that holds every rank's deposit is summed (the rest is zero); one
+            # collective finds it, the upper ends negated so that a min gives both ends
             j0, j1, i0, i1 = pk.dirty_box()
             b = allreduce_array(self.comm, np.array([j0, -j1, i0, -i1], np.int64), op="min")
             j0, j1, i0, i1 = int(b[0]), -int(b[1]), int(b[2]), -int(b[3])
